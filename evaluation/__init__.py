@@ -1,0 +1,1 @@
+"""Metrics, benchmark and comparison scripts (imports ``refm_opt`` and ``learned``)."""

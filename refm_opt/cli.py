@@ -1,0 +1,228 @@
+"""The ``refm`` command line: retarget, info, demo, characters.
+
+Bad input ends with ``refm: error: <file>, <place>: <what>`` on standard
+error and exit status 2; no output file is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+from importlib import resources
+from pathlib import Path
+
+from refm_opt.errors import InputError
+
+log = logging.getLogger("refm")
+EXIT_BAD_INPUT = 2
+
+
+def _add_retarget_options(p: argparse.ArgumentParser) -> None:
+    from refm_opt.pipeline import INITIALISERS, REFINERS
+
+    p.add_argument("--init", default="copy", choices=sorted(INITIALISERS), help="initialisation (default copy)")
+    p.add_argument("--refine", default="none", choices=sorted(REFINERS), help="refinement (default none)")
+    p.add_argument("--fps", type=float, help="output frame rate (default: the source's)")
+    p.add_argument("--frames", metavar="A:B", help="source frames A to B-1 (Python slice)")
+    p.add_argument("--map", dest="source_map", metavar="FILE", help="TOML joint mapping for the source rig")
+    p.add_argument("--target-map", metavar="FILE", help="TOML joint mapping for the target rig")
+    p.add_argument("--units", dest="source_units", default="auto",
+                   help="source BVH length unit: auto, m, dm, cm, mm, in, or metres per unit")
+    p.add_argument("--target-units", default="auto", help="target BVH length unit (as --units)")
+    p.add_argument("--source-base", default="auto", choices=("auto", "rest", "first"),
+                   help="pose the source's T-pose reference is built from (default auto)")
+    p.add_argument("--target-base", default="auto", choices=("auto", "rest", "first"),
+                   help="pose the target's T-pose reference is built from (default auto)")
+    p.add_argument("--animation", default="0", help="glTF source: animation index or name")
+
+
+def _options(args: argparse.Namespace):
+    from refm_opt.pipeline import RetargetOptions
+
+    return RetargetOptions(
+        init=args.init, refine=args.refine, fps=args.fps, frames=args.frames, source_map=args.source_map,
+        target_map=args.target_map, source_units=args.source_units, target_units=args.target_units,
+        source_base=args.source_base, target_base=args.target_base, animation=args.animation,
+    )
+
+
+def cmd_retarget(args: argparse.Namespace) -> int:
+    from refm_opt.pipeline import retarget_files
+
+    report = retarget_files(args.source, args.target, args.output, _options(args), args.report)
+    print(f"wrote {args.output}: {report['frames']} frames at {report['fps']:g} fps "
+          f"({report['init']} + {report['refine']}, {report['wall_time_s']:.2f} s)")
+    if args.report:
+        print(f"report: {args.report}")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from refm_opt.io.loaders import load_clip, load_target
+    from refm_opt.mapping.rig_mapping import map_rig
+    from refm_opt.units import skeleton_span
+
+    path = Path(args.file)
+    clip, target = None, None
+    try:
+        clip = load_clip(path, args.units)
+    except InputError as exc:
+        if path.suffix.lower() == ".bvh" or "no animation" not in exc.detail:
+            raise
+    if path.suffix.lower() in (".glb", ".gltf"):
+        try:
+            target = load_target(path)
+        except InputError:
+            if clip is None:
+                raise
+    skeleton = clip.skeleton if clip is not None else target.skeleton
+    info = {
+        "file": str(path),
+        "joints": skeleton.num_joints,
+        "end_sites": int(skeleton.is_end.sum()),
+        "root": skeleton.names[0],
+        "span_m": round(skeleton_span(skeleton.parents, skeleton.offsets), 4),
+    }
+    if clip is not None:
+        info.update(unit=clip.unit, frames=clip.motion.num_frames, fps=clip.motion.fps,
+                    duration_s=round((clip.motion.num_frames - 1) / clip.motion.fps, 4))
+    if target is not None and target.character is not None:
+        info.update(vertices=target.character.num_vertices, triangles=int(target.character.faces.shape[0]))
+    try:
+        mapping = map_rig(skeleton, args.map, path)
+        info["mapping"] = {"scheme": mapping.scheme, "mapped": len(mapping.mapped), "of": 65,
+                           "missing": mapping.missing, "extra": mapping.extra}
+    except InputError as exc:
+        info["mapping"] = {"error": exc.detail}
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(f"file      {info['file']}")
+    print(f"skeleton  {info['joints']} joints ({info['end_sites']} end sites), root {info['root']!r}, "
+          f"span {info['span_m']:.3f} m")
+    names = ", ".join(skeleton.names[:12]) + (" ..." if skeleton.num_joints > 12 else "")
+    print(f"joints    {names}")
+    if clip is not None:
+        print(f"motion    {info['frames']} frames at {info['fps']:g} fps ({info['duration_s']:.2f} s), unit {info['unit']}")
+    if "vertices" in info:
+        print(f"mesh      {info['vertices']} vertices, {info['triangles']} triangles")
+    m = info["mapping"]
+    if "error" in m:
+        print(f"mapping   not mappable: {m['error']}")
+    else:
+        print(f"mapping   {m['scheme']}: {m['mapped']}/65 canonical joints mapped")
+        if m["missing"]:
+            print(f"missing   {', '.join(m['missing'])}")
+        print(f"extra     {len(m['extra'])} joints carried through" + (f": {', '.join(m['extra'][:8])}" +
+                                                                       (" ..." if len(m["extra"]) > 8 else "") if m["extra"] else ""))
+    return 0
+
+
+def demo_files() -> tuple[Path, Path]:
+    """The embedded demo clip (CMU, BVH) and character (MPFB2 CC0, GLB)."""
+    base = resources.files("refm_opt").joinpath("data/demo")
+    return Path(str(base.joinpath("cmu_02_01_walk.bvh"))), Path(str(base.joinpath("mpfb2_average.glb")))
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from refm_opt.pipeline import RetargetOptions, retarget_files
+
+    clip, character = demo_files()
+    out = Path(args.output)
+    rows = []
+    for suffix in (".bvh", ".glb"):
+        target_file = out / f"walk_on_average{suffix}"
+        report = retarget_files(clip, character, target_file, RetargetOptions(), out / f"walk_on_average{suffix}.json")
+        rows.append((str(target_file), report["frames"], report["fps"], report["wall_time_s"]))
+    print(f"demo: CMU walk (embedded) onto an MPFB2 character (embedded), copy initialisation")
+    print(f"{'output':60s} {'frames':>6s} {'fps':>5s} {'time_s':>7s}")
+    for path, frames, fps, wall in rows:
+        print(f"{path:60s} {frames:6d} {fps:5g} {wall:7.2f}")
+    print(f"outputs written to {out.resolve()}")
+    return 0
+
+
+def _mpfb2_dir(arg: str | None) -> Path:
+    root = arg or os.environ.get("REFM_DATA")
+    if not root:
+        raise InputError("no data folder: pass --data DIR or set REFM_DATA (the folder holding mpfb2/)")
+    root_p = Path(root)
+    return root_p if (root_p / "base.obj").is_file() else root_p / "mpfb2"
+
+
+def cmd_characters(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from refm_opt.characters.mpfb2 import PRESETS, preset_character
+    from refm_opt.io.gltf_write import write_glb
+
+    names = list(PRESETS) if args.all else [args.preset]
+    if args.list:
+        for n, s in PRESETS.items():
+            print(f"{n:14s} {s}")
+        return 0
+    if names == [None]:
+        raise InputError("pass --preset NAME, --all or --list")
+    unknown = [n for n in names if n not in PRESETS]
+    if unknown:
+        raise InputError(f"unknown preset {unknown[0]!r}; known: {', '.join(PRESETS)}")
+    mpfb2 = _mpfb2_dir(args.data)
+    out = Path(args.output)
+    for name in tqdm(names, desc="characters", unit="char", disable=len(names) == 1):
+        ch = preset_character(mpfb2, name)
+        path = out / f"{name}.glb"
+        write_glb(path, ch.skeleton, ch)
+        print(f"wrote {path} ({ch.num_vertices} vertices, height {ch.vertices[:, 1].max():.2f} m)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="refm", description="ReFM motion retargeting toolkit")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("retarget", help="retarget a clip onto a character")
+    p.add_argument("source", help="source clip: .bvh, .glb or .gltf")
+    p.add_argument("--target", required=True, help="target character .glb/.gltf (or .bvh skeleton)")
+    p.add_argument("-o", "--output", required=True, help="output .bvh or .glb")
+    p.add_argument("--report", metavar="FILE.json", help="write a JSON report")
+    _add_retarget_options(p)
+    p.set_defaults(func=cmd_retarget)
+
+    p = sub.add_parser("info", help="print skeleton, frames, fps and mapping coverage of a file")
+    p.add_argument("file")
+    p.add_argument("--units", default="auto", help="BVH length unit (as retarget --units)")
+    p.add_argument("--map", metavar="FILE", help="TOML joint mapping")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("demo", help="retarget the embedded CMU clip onto the embedded character")
+    p.add_argument("-o", "--output", default="refm_demo", help="output folder (default ./refm_demo)")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("characters", help="generate MPFB2 preset characters as GLB")
+    p.add_argument("--preset", help="preset name")
+    p.add_argument("--all", action="store_true", help="every preset")
+    p.add_argument("--list", action="store_true", help="list the presets")
+    p.add_argument("-o", "--output", default="characters", help="output folder")
+    p.add_argument("--data", help="shared data folder (holding mpfb2/) or the mpfb2 folder; default $REFM_DATA")
+    p.set_defaults(func=cmd_characters)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``refm`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"refm: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

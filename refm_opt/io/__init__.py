@@ -1,0 +1,1 @@
+"""File formats: BVH and glTF/GLB readers and writers, atomic output."""

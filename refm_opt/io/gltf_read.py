@@ -1,0 +1,477 @@
+"""glTF 2.0 / GLB reader: skinned characters and skeletal animations.
+
+Choices made here:
+
+- The skeleton is the primary skin's joints (the skin of the mesh with the
+  most vertices), plus any non-joint node that sits between two joints, plus
+  the lowest common ancestor when the joints form several trees. Joints are
+  ordered depth first, parents before children.
+- The rest pose is the **bind pose** given by the inverse bind matrices, so
+  the stored mesh is exactly the rest mesh. Scale in the bind matrices is
+  removed from rotations (positions stay in world units, metres by the spec).
+- All triangle primitives of all meshes are merged. Primitives skinned to the
+  primary skin keep their weights (``JOINTS_0/1``, ``WEIGHTS_0/1``, top 4,
+  renormalised); rigid meshes under a joint node are bound to that joint;
+  other unskinned meshes are skipped (and logged).
+- Animations: rotation and translation channels of joint nodes, ``LINEAR``
+  (slerp for rotations), ``STEP`` and ``CUBICSPLINE`` (Hermite), sampled at
+  ``fps`` (default: the keyframe rate, snapped to an integer within 0.01).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pygltflib
+
+from refm_opt import quaternion as quat
+from refm_opt.errors import InputError
+from refm_opt.io.gltf_buffers import (
+    BufferReader,
+    decompose,
+    load_document,
+    node_local_matrix,
+    node_parents,
+    node_world_matrices,
+)
+from refm_opt.skeleton import Character, Motion, Skeleton
+
+log = logging.getLogger(__name__)
+MAX_INFLUENCES = 4
+
+
+@dataclass(frozen=True)
+class GltfRig:
+    """The skeleton of a glTF file and how it maps to the file's nodes.
+
+    Attributes
+    ----------
+    skeleton : Skeleton (bind pose, metres).
+    nodes : (J,) int, the node index of every joint.
+    root_parent_world : (4, 4) float, world transform of the root joint's parent node (identity if none).
+    parent_scale : (J, 3) float, world scale of each joint's parent node (converts node-local translations).
+    """
+
+    skeleton: Skeleton
+    nodes: np.ndarray
+    root_parent_world: np.ndarray
+    parent_scale: np.ndarray
+
+
+def _primary_skin(doc: pygltflib.GLTF2, reader: BufferReader) -> int:
+    best, best_count = None, -1
+    for node in doc.nodes:
+        if node.mesh is None or node.skin is None:
+            continue
+        count = 0
+        for prim in doc.meshes[node.mesh].primitives:
+            if prim.attributes.POSITION is not None:
+                count += doc.accessors[prim.attributes.POSITION].count
+        if count > best_count:
+            best, best_count = node.skin, count
+    if best is None:
+        if doc.skins:
+            return 0
+        raise InputError("the file has no skin (no skinned mesh and no skeleton)", reader.path)
+    return best
+
+
+def _rig(doc: pygltflib.GLTF2, reader: BufferReader, skin_index: int) -> GltfRig:
+    path = reader.path
+    if not 0 <= skin_index < len(doc.skins):
+        raise InputError(f"skin {skin_index} does not exist", path)
+    skin = doc.skins[skin_index]
+    if not skin.joints:
+        raise InputError(f"skin {skin_index} has no joints", path)
+    parent = node_parents(doc, path)
+    world = node_world_matrices(doc, parent)
+    skin_joints = list(skin.joints)
+    members = set(skin_joints)
+    tops = []
+    for j in skin_joints:
+        k, chain = int(parent[j]), []
+        while k != -1 and k not in members:
+            chain.append(k)
+            k = int(parent[k])
+        if k == -1:
+            tops.append(j)
+        else:
+            members.update(chain)
+    if len(tops) > 1:
+        ancestors = [set() for _ in tops]
+        for a, t in zip(ancestors, tops):
+            k = int(parent[t])
+            while k != -1:
+                a.add(k)
+                k = int(parent[k])
+        common = set.intersection(*ancestors)
+        if not common:
+            raise InputError(f"skin {skin_index} joints form {len(tops)} separate trees with no common parent", path)
+        lca = max(common, key=lambda n: len([1 for _ in _ancestor_iter(parent, n)]))
+        for t in tops:
+            k = int(parent[t])
+            while k != lca:
+                members.add(k)
+                k = int(parent[k])
+        members.add(lca)
+        root = lca
+    else:
+        root = tops[0]
+    order: list[int] = []
+    stack = [root]
+    while stack:
+        n = stack.pop()
+        if n in members:
+            order.append(n)
+        stack.extend(reversed(doc.nodes[n].children or []))
+    missing = members.difference(order)
+    if missing:
+        raise InputError(f"skin joints {sorted(missing)} are not below the skeleton root node {root}", path)
+
+    ibm = None
+    if skin.inverseBindMatrices is not None:
+        ibm = reader.accessor(skin.inverseBindMatrices, "inverse bind matrices").reshape(-1, 4, 4).transpose(0, 2, 1)
+        if ibm.shape[0] != len(skin_joints):
+            raise InputError(f"skin {skin_index} has {len(skin_joints)} joints but {ibm.shape[0]} bind matrices", path)
+    bind_of = {}
+    for i, node_id in enumerate(skin_joints):
+        if ibm is None:
+            bind_of[node_id] = world[node_id]
+        else:
+            try:
+                bind_of[node_id] = np.linalg.inv(ibm[i])
+            except np.linalg.LinAlgError:
+                raise InputError(f"bind matrix of joint {doc.nodes[node_id].name!r} is singular", path) from None
+    index = {n: i for i, n in enumerate(order)}
+    J = len(order)
+    parents = -np.ones(J, dtype=np.int64)
+    bind_world = np.empty((J, 4, 4))
+    for i, n in enumerate(order):
+        if i > 0:
+            parents[i] = index[int(parent[n])]
+        if n in bind_of:
+            bind_world[i] = bind_of[n]
+        elif i == 0:
+            bind_world[i] = world[n]
+        else:
+            bind_world[i] = bind_world[parents[i]] @ node_local_matrix(doc.nodes[n])
+    pos = np.empty((J, 3))
+    rot = np.empty((J, 4))
+    for i in range(J):
+        pos[i], rot[i], _ = decompose(bind_world[i])
+    offsets = pos.copy()
+    rest = rot.copy()
+    offsets[1:] = quat.rotate(quat.conjugate(rot[parents[1:]]), pos[1:] - pos[parents[1:]])
+    rest[1:] = quat.multiply(quat.conjugate(rot[parents[1:]]), rot[1:])
+    names = []
+    used: set[str] = set()
+    for n in order:
+        name = doc.nodes[n].name or f"node{n}"
+        base, k = name, 1
+        while name in used:
+            k += 1
+            name = f"{base}.{k}"
+        used.add(name)
+        names.append(name)
+    root_parent = np.eye(4) if parent[root] == -1 else world[int(parent[root])]
+    parent_scale = np.ones((J, 3))
+    for i, n in enumerate(order):
+        if parent[n] != -1:
+            parent_scale[i] = np.linalg.norm(world[int(parent[n])][:3, :3], axis=0)
+    skeleton = Skeleton(tuple(names), parents, offsets, rest)
+    return GltfRig(skeleton, np.array(order), root_parent, parent_scale)
+
+
+def _ancestor_iter(parent: np.ndarray, n: int):
+    k = int(parent[n])
+    while k != -1:
+        yield k
+        k = int(parent[k])
+
+
+def _triangles(prim: pygltflib.Primitive, reader: BufferReader, count: int, what: str) -> np.ndarray | None:
+    mode = 4 if prim.mode is None else prim.mode
+    idx = (
+        reader.accessor(prim.indices, f"{what} indices")[:, 0].astype(np.int64)
+        if prim.indices is not None else np.arange(count)
+    )
+    if idx.size and (idx.min() < 0 or idx.max() >= count):
+        raise InputError(f"{what}: vertex index {int(idx.max())} out of range 0..{count - 1}", reader.path)
+    if mode == 4:
+        if idx.size % 3:
+            raise InputError(f"{what}: triangle index count {idx.size} is not a multiple of 3", reader.path)
+        return idx.reshape(-1, 3)
+    if mode == 5:  # strip
+        tris = np.stack((idx[:-2], idx[1:-1], idx[2:]), axis=1)
+        tris[1::2] = tris[1::2][:, [1, 0, 2]]
+        return tris
+    if mode == 6:  # fan
+        return np.stack((np.full(idx.size - 2, idx[0]), idx[1:-1], idx[2:]), axis=1)
+    return None  # points and lines carry no surface
+
+
+def _skin_attributes(prim: pygltflib.Primitive, reader: BufferReader, what: str) -> tuple[np.ndarray, np.ndarray]:
+    attrs = prim.attributes
+    joint_sets, weight_sets = [], []
+    for k in range(4):
+        j_acc = getattr(attrs, f"JOINTS_{k}", None)
+        w_acc = getattr(attrs, f"WEIGHTS_{k}", None)
+        if j_acc is None or w_acc is None:
+            break
+        joint_sets.append(reader.accessor(j_acc, f"{what} JOINTS_{k}").astype(np.int64))
+        weight_sets.append(reader.accessor(w_acc, f"{what} WEIGHTS_{k}"))
+    return np.concatenate(joint_sets, axis=1), np.concatenate(weight_sets, axis=1)
+
+
+def top_k_weights(joints: np.ndarray, weights: np.ndarray, k: int = MAX_INFLUENCES) -> tuple[np.ndarray, np.ndarray]:
+    """Keep the ``k`` largest influences per vertex and renormalise.
+
+    Parameters
+    ----------
+    joints, weights : (V, N) int and float.
+
+    Returns
+    -------
+    (V, k) int, (V, k) float; rows whose weights sum to zero are all zero.
+    """
+    V, N = weights.shape
+    if N < k:
+        joints = np.concatenate((joints, np.zeros((V, k - N), np.int64)), axis=1)
+        weights = np.concatenate((weights, np.zeros((V, k - N))), axis=1)
+    order = np.argsort(-weights, axis=1, kind="stable")[:, :k]
+    j = np.take_along_axis(joints, order, axis=1)
+    w = np.clip(np.take_along_axis(weights, order, axis=1), 0.0, None)
+    s = w.sum(axis=1, keepdims=True)
+    w = np.divide(w, s, out=np.zeros_like(w), where=s > 0)
+    return j, w
+
+
+def read_gltf_character(path: str | Path) -> Character:
+    """Read a skinned character from a ``.gltf``/``.glb`` file (see the module notes).
+
+    Raises
+    ------
+    InputError for malformed or truncated files, a file without skin or
+    without triangles, or non-finite data.
+    """
+    path = Path(path)
+    doc = load_document(path)
+    reader = BufferReader(doc, path)
+    skin_index = _primary_skin(doc, reader)
+    rig = _rig(doc, reader, skin_index)
+    skeleton = rig.skeleton
+    node_to_joint = {int(n): i for i, n in enumerate(rig.nodes)}
+    parent = node_parents(doc, path)
+    world = node_world_matrices(doc, parent)
+    verts, faces, sj_list, sw_list = [], [], [], []
+    base = 0
+    skinned_any = False
+    for node_id, node in enumerate(doc.nodes):
+        if node.mesh is None:
+            continue
+        if not 0 <= node.mesh < len(doc.meshes):
+            raise InputError(f"node {node_id} refers to mesh {node.mesh}, which does not exist", path)
+        rigid_joint = None
+        if node.skin is None:
+            k = node_id
+            while k != -1 and k not in node_to_joint:
+                k = int(parent[k])
+            if k == -1:
+                log.info("%s: skipping unskinned mesh node %r (not under the skeleton)", path, node.name)
+                continue
+            rigid_joint = node_to_joint[k]
+        skin_map = None
+        if node.skin is not None:
+            joints_here = doc.skins[node.skin].joints
+            missing = [j for j in joints_here if j not in node_to_joint]
+            if missing:
+                log.info("%s: skipping mesh node %r skinned to joints outside the primary skin", path, node.name)
+                continue
+            skin_map = np.array([node_to_joint[j] for j in joints_here], dtype=np.int64)
+        for p, prim in enumerate(doc.meshes[node.mesh].primitives):
+            what = f"mesh {doc.meshes[node.mesh].name or node.mesh!r} primitive {p}"
+            if prim.attributes.POSITION is None:
+                continue
+            pos = reader.accessor(prim.attributes.POSITION, f"{what} POSITION")
+            tris = _triangles(prim, reader, pos.shape[0], what)
+            if tris is None:
+                continue
+            if skin_map is not None:
+                if getattr(prim.attributes, "JOINTS_0", None) is None:
+                    raise InputError(f"{what} is on a skinned node but has no JOINTS_0/WEIGHTS_0", path)
+                jl, wl = _skin_attributes(prim, reader, what)
+                if jl.size and jl.max() >= skin_map.size:
+                    raise InputError(f"{what}: joint index {int(jl.max())} out of range of its skin", path)
+                jl = skin_map[jl]
+                skinned_any = True
+            else:
+                pos = pos @ world[node_id][:3, :3].T + world[node_id][:3, 3]
+                jl = np.full((pos.shape[0], 1), rigid_joint, dtype=np.int64)
+                wl = np.ones((pos.shape[0], 1))
+            j4, w4 = top_k_weights(jl, wl)
+            verts.append(pos)
+            faces.append(tris + base)
+            sj_list.append(j4)
+            sw_list.append(w4)
+            base += pos.shape[0]
+    if not skinned_any:
+        raise InputError("the file has no skinned mesh (a character needs a skin)", path)
+    vertices = np.concatenate(verts)
+    skin_j = np.concatenate(sj_list)
+    skin_w = np.concatenate(sw_list)
+    unbound = skin_w.sum(axis=1) == 0
+    if np.any(unbound):
+        rest_pos = skeleton.rest_world[0]
+        d = np.linalg.norm(vertices[unbound, None] - rest_pos[None], axis=-1)
+        skin_j[unbound, 0] = np.argmin(d, axis=1)
+        skin_w[unbound] = [1.0, 0, 0, 0]
+        log.info("%s: %d vertices without weights bound to their nearest joint", path, int(unbound.sum()))
+    name = path.stem
+    return Character(name, skeleton, vertices, np.concatenate(faces), skin_j, skin_w)
+
+
+def read_gltf_skeleton(path: str | Path) -> GltfRig:
+    """The skeleton of a glTF file's primary skin (see the module notes)."""
+    path = Path(path)
+    doc = load_document(path)
+    reader = BufferReader(doc, path)
+    return _rig(doc, reader, _primary_skin(doc, reader))
+
+
+def _sample_channel(times: np.ndarray, values: np.ndarray, interp: str, at: np.ndarray, is_rotation: bool) -> np.ndarray:
+    """Sample keyframes ``values`` (K, C) at times ``at`` (T,) with glTF interpolation ``interp``."""
+    cubic = interp == "CUBICSPLINE"
+    if cubic:
+        values = values.reshape(times.size, 3, -1)
+        in_tan, vals, out_tan = values[:, 0], values[:, 1], values[:, 2]
+    else:
+        vals = values
+    if is_rotation:
+        vals = quat.from_xyzw(vals)
+    if times.size == 1:
+        out = np.repeat(vals[:1], at.size, axis=0)
+        return quat.normalize(out) if is_rotation else out
+    k = np.clip(np.searchsorted(times, at, side="right") - 1, 0, times.size - 2)
+    t0, t1 = times[k], times[k + 1]
+    u = np.clip((at - t0) / np.maximum(t1 - t0, 1e-12), 0.0, 1.0)
+    if interp == "STEP":
+        out = np.where((u >= 1.0)[:, None], vals[k + 1], vals[k])
+    elif cubic:
+        dt = (t1 - t0)[:, None]
+        m0 = out_tan[k] * dt
+        m1 = in_tan[k + 1] * dt
+        if is_rotation:
+            m0, m1 = quat.from_xyzw(m0), quat.from_xyzw(m1)
+        u2, u3 = (u * u)[:, None], (u * u * u)[:, None]
+        uu = u[:, None]
+        out = (2 * u3 - 3 * u2 + 1) * vals[k] + (u3 - 2 * u2 + uu) * m0 + (-2 * u3 + 3 * u2) * vals[k + 1] + (u3 - u2) * m1
+    elif is_rotation:
+        out = quat.slerp(vals[k], vals[k + 1], u)
+    else:
+        out = vals[k] + u[:, None] * (vals[k + 1] - vals[k])
+    return quat.normalize(out) if is_rotation else out
+
+
+def read_gltf_motion(
+    path: str | Path, animation: int | str = 0, fps: float | None = None
+) -> tuple[GltfRig, Motion]:
+    """Read one animation of a glTF file as a ``Motion`` on its skeleton.
+
+    Parameters
+    ----------
+    path : ``.gltf`` or ``.glb``.
+    animation : index or name of the animation.
+    fps : sampling rate; default the keyframe rate (snapped to an integer
+        within 0.01 fps), or 30 for a single keyframe.
+
+    Returns
+    -------
+    (GltfRig, Motion) with T = floor(duration * fps) + 1 frames.
+    """
+    path = Path(path)
+    doc = load_document(path)
+    reader = BufferReader(doc, path)
+    rig = _rig(doc, reader, _primary_skin(doc, reader))
+    if not doc.animations:
+        raise InputError("the file has no animation", path)
+    if isinstance(animation, str) and not animation.isdigit():
+        names = [a.name for a in doc.animations]
+        if animation not in names:
+            raise InputError(f"no animation named {animation!r}; the file has {names}", path)
+        anim = doc.animations[names.index(animation)]
+    else:
+        a = int(animation)
+        if not 0 <= a < len(doc.animations):
+            raise InputError(f"animation {a} does not exist; the file has {len(doc.animations)}", path)
+        anim = doc.animations[a]
+    node_to_joint = {int(n): i for i, n in enumerate(rig.nodes)}
+    tracks = []
+    all_times = []
+    for c, ch in enumerate(anim.channels):
+        if ch.target.node is None or ch.target.path not in ("rotation", "translation"):
+            continue
+        if ch.target.node not in node_to_joint:
+            continue
+        if not 0 <= ch.sampler < len(anim.samplers):
+            raise InputError(f"animation channel {c} refers to sampler {ch.sampler}, which does not exist", path)
+        smp = anim.samplers[ch.sampler]
+        times = reader.accessor(smp.input, f"animation channel {c} times")[:, 0]
+        values = reader.accessor(smp.output, f"animation channel {c} values")
+        interp = smp.interpolation or "LINEAR"
+        per_key = 3 if interp == "CUBICSPLINE" else 1
+        if values.shape[0] != times.size * per_key:
+            raise InputError(f"animation channel {c}: {times.size} times but {values.shape[0]} values", path)
+        if times.size == 0:
+            continue
+        if np.any(np.diff(times) < 0):
+            raise InputError(f"animation channel {c}: keyframe times are not increasing", path)
+        tracks.append((node_to_joint[ch.target.node], ch.target.path, times, values, interp))
+        all_times.append(times)
+    if not tracks:
+        raise InputError("the animation has no rotation or translation channel on a skeleton joint", path)
+    t_all = np.unique(np.concatenate(all_times))
+    start, end = float(t_all[0]), float(t_all[-1])
+    if fps is None:
+        steps = np.diff(t_all)
+        steps = steps[steps > 1e-6]
+        fps = 30.0 if steps.size == 0 else 1.0 / float(np.median(steps))
+        fps = float(round(fps)) if abs(fps - round(fps)) < 0.01 else fps
+    if not fps > 0:
+        raise InputError(f"fps must be positive, got {fps}", path)
+    T = int(np.floor((end - start) * fps + 1e-3)) + 1  # float32 key times
+    at = start + np.arange(T) / fps
+
+    skel = rig.skeleton
+    J = skel.num_joints
+    rest_local_rot = np.empty((J, 4))
+    rest_local_tr = np.empty((J, 3))
+    for i, n in enumerate(rig.nodes):
+        node = doc.nodes[int(n)]
+        rest_local_rot[i] = quat.from_xyzw(np.array(node.rotation if node.rotation is not None else [0, 0, 0, 1], float))
+        rest_local_tr[i] = node.translation if node.translation is not None else [0, 0, 0]
+        if node.matrix is not None:
+            t, r, _ = decompose(node_local_matrix(node))
+            rest_local_rot[i], rest_local_tr[i] = r, t
+    rot = np.broadcast_to(quat.normalize(rest_local_rot), (T, J, 4)).copy()
+    tr = np.broadcast_to(rest_local_tr, (T, J, 3)).copy()
+    for j, kind, times, values, interp in tracks:
+        sampled = _sample_channel(times, values, interp, at, kind == "rotation")
+        if kind == "rotation":
+            rot[:, j] = sampled
+        else:
+            tr[:, j] = sampled
+    tr = tr * rig.parent_scale[None]
+    # The root joint's parent node may be a non-joint (e.g. an armature with a unit scale or axis change).
+    A = rig.root_parent_world
+    _, a_rot, a_scale = decompose(A)
+    root_tr = (tr[:, 0] / rig.parent_scale[0]) @ A[:3, :3].T + A[:3, 3]
+    rot[:, 0] = quat.multiply(a_rot, rot[:, 0])
+    joint_tr = None
+    moved = np.abs(tr[:, 1:] - skel.offsets[None, 1:]).max() if J > 1 else 0.0
+    if moved > 1e-6 * max(1.0, float(np.abs(skel.offsets).max())):
+        joint_tr = tr.copy()
+        joint_tr[:, 0] = root_tr
+    return rig, Motion(rot, root_tr, fps, joint_tr)

@@ -1,0 +1,84 @@
+"""Open source clips and target characters by file extension."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from refm_opt.errors import InputError
+from refm_opt.io.bvh import read_bvh
+from refm_opt.io.gltf_read import read_gltf_character, read_gltf_motion, read_gltf_skeleton
+from refm_opt.skeleton import Character, Motion, Skeleton
+
+MOTION_SUFFIXES = (".bvh", ".glb", ".gltf")
+TARGET_SUFFIXES = (".glb", ".gltf", ".bvh")
+
+
+@dataclass(frozen=True)
+class LoadedClip:
+    """A clip as read: skeleton, motion, and the BVH channel layout and unit when it was a BVH."""
+
+    path: Path
+    skeleton: Skeleton
+    motion: Motion
+    bvh_channels: tuple[tuple[str, ...], ...] | None = None
+    unit: str = "m"
+
+
+@dataclass(frozen=True)
+class LoadedTarget:
+    """A target: skeleton, the skinned character if the file has a mesh, and a BVH's own frames."""
+
+    path: Path
+    skeleton: Skeleton
+    character: Character | None = None
+    motion: Motion | None = None
+    bvh_channels: tuple[tuple[str, ...], ...] | None = None
+    unit: str = "m"
+
+
+def _suffix(path: Path, allowed: tuple[str, ...], what: str) -> str:
+    suffix = path.suffix.lower()
+    if suffix not in allowed:
+        raise InputError(f"unsupported {what} format {suffix or '(none)'}; use one of {', '.join(allowed)}", path)
+    if not path.is_file():
+        raise InputError("no such file", path)
+    return suffix
+
+
+def _attribute(exc: InputError, path: Path) -> InputError:
+    return exc.with_path(path)
+
+
+def load_clip(path: str | Path, units: str | float = "auto", animation: int | str = 0, fps: float | None = None) -> LoadedClip:
+    """Read a source clip (``.bvh``, ``.glb``, ``.gltf``); every error names the file."""
+    path = Path(path)
+    suffix = _suffix(path, MOTION_SUFFIXES, "motion")
+    try:
+        if suffix == ".bvh":
+            clip = read_bvh(path, units)
+            return LoadedClip(path, clip.skeleton, clip.motion, clip.channels, clip.unit)
+        rig, motion = read_gltf_motion(path, animation, fps)
+        return LoadedClip(path, rig.skeleton, motion)
+    except InputError as exc:
+        raise _attribute(exc, path) from None
+
+
+def load_target(path: str | Path, units: str | float = "auto") -> LoadedTarget:
+    """Read a target: a skinned ``.glb``/``.gltf`` character, or a ``.bvh`` skeleton (no mesh)."""
+    path = Path(path)
+    suffix = _suffix(path, TARGET_SUFFIXES, "target")
+    try:
+        if suffix == ".bvh":
+            clip = read_bvh(path, units)
+            return LoadedTarget(path, clip.skeleton, None, clip.motion, clip.channels, clip.unit)
+        try:
+            character = read_gltf_character(path)
+        except InputError as exc:
+            if "no skinned mesh" not in exc.detail:
+                raise
+            rig = read_gltf_skeleton(path)
+            return LoadedTarget(path, rig.skeleton)
+        return LoadedTarget(path, character.skeleton, character)
+    except InputError as exc:
+        raise _attribute(exc, path) from None

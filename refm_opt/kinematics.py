@@ -1,0 +1,62 @@
+"""Forward kinematics over a parents array, vectorised over frames."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from refm_opt import quaternion as quat
+from refm_opt.skeleton import Motion, Skeleton
+
+
+def forward_kinematics(
+    skeleton: Skeleton,
+    rotations: np.ndarray,
+    root_translation: np.ndarray,
+    joint_translations: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """World positions and rotations of every joint.
+
+    Parameters
+    ----------
+    skeleton : Skeleton with J joints.
+    rotations : (T, J, 4) float
+        Local rotations, w, x, y, z.
+    root_translation : (T, 3) float, metres
+        Position of joint 0.
+    joint_translations : (T, J, 3) float, optional
+        Local translations (default: the skeleton's rest offsets).
+
+    Returns
+    -------
+    positions : (T, J, 3) float, metres
+    world_rotations : (T, J, 4) float
+    """
+    rotations = np.asarray(rotations, dtype=float)
+    T, J = rotations.shape[:2]
+    pos = np.empty((T, J, 3))
+    rot = np.empty((T, J, 4))
+    pos[:, 0] = root_translation
+    rot[:, 0] = rotations[:, 0]
+    parents = skeleton.parents
+    offsets = skeleton.offsets
+    for j in range(1, J):
+        p = parents[j]
+        off = offsets[j] if joint_translations is None else joint_translations[:, j]
+        pos[:, j] = pos[:, p] + quat.rotate(rot[:, p], off)
+        rot[:, j] = quat.multiply(rot[:, p], rotations[:, j])
+    return pos, rot
+
+
+def motion_world(skeleton: Skeleton, motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """``forward_kinematics`` of a ``Motion``: positions (T, J, 3), rotations (T, J, 4)."""
+    motion.check_skeleton(skeleton)
+    return forward_kinematics(skeleton, motion.rotations, motion.root_translation, motion.joint_translations)
+
+
+def local_from_world(skeleton: Skeleton, world_rotations: np.ndarray) -> np.ndarray:
+    """Local rotations (T, J, 4) from world rotations (T, J, 4): ``conj(W[parent]) * W[j]``."""
+    world_rotations = np.asarray(world_rotations, dtype=float)
+    local = world_rotations.copy()
+    par = skeleton.parents[1:]
+    local[:, 1:] = quat.multiply(quat.conjugate(world_rotations[:, par]), world_rotations[:, 1:])
+    return local

@@ -1,0 +1,1 @@
+"""Mapping of any rig's joints onto the canonical 65-joint topology."""

@@ -1,0 +1,174 @@
+"""The retargeting pipeline: files in, files and a report out.
+
+``source file --io--> Motion --mapping--> canonical --canonicalise--> init
+--refine--> de-canonicalise --io--> BVH / GLB``. Later stages plug in by
+name (``INITIALISERS``, ``REFINERS``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from refm_opt.canonical import topology
+from refm_opt.canonicaliser import canonicalise, decanonicalise
+from refm_opt.errors import InputError
+from refm_opt.io.atomic import atomic_write_text
+from refm_opt.io.bvh import write_bvh
+from refm_opt.io.gltf_write import write_glb
+from refm_opt.io.loaders import LoadedClip, LoadedTarget, load_clip, load_target
+from refm_opt.mapping.rig_mapping import map_rig
+from refm_opt.resample import parse_frame_range, resample
+from refm_opt.retarget.copy_init import Rig, RigPair, copy_retarget, prepare_pair
+from refm_opt.skeleton import Motion
+
+log = logging.getLogger(__name__)
+OUTPUT_SUFFIXES = (".bvh", ".glb")
+
+# name -> function(pair, canonical source motion) -> motion on the target skeleton
+INITIALISERS: dict[str, Callable[[RigPair, Motion], Motion]] = {"copy": lambda pair, m: copy_retarget(pair, m)}
+# name -> function(pair, initial target motion) -> (refined motion, report dict)
+REFINERS: dict[str, Callable[[RigPair, Motion], tuple[Motion, dict]]] = {"none": lambda pair, m: (m, {})}
+
+
+@dataclass
+class RetargetOptions:
+    """What ``retarget_files`` does; defaults match the CLI's."""
+
+    init: str = "copy"
+    refine: str = "none"
+    fps: float | None = None
+    frames: str | None = None
+    source_map: str | Path | None = None
+    target_map: str | Path | None = None
+    source_units: str | float = "auto"
+    target_units: str | float = "auto"
+    source_base: str = "auto"
+    target_base: str = "auto"
+    animation: int | str = 0
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RetargetResult:
+    """The retargeted motion with its pair of rigs and the report written beside it."""
+
+    motion: Motion
+    pair: RigPair
+    target: LoadedTarget
+    report: dict
+
+
+def mapping_report(pair: RigPair) -> dict:
+    """``mapped`` (canonical -> [source joint, target joint]), ``missing`` (canonical -> which rig lacks it), ``extra``."""
+    names = topology().names
+    s, t = pair.source.mapping, pair.target.mapping
+    mapped, missing = {}, {}
+    for c, name in enumerate(names):
+        js, jt = s.to_rig[c], t.to_rig[c]
+        if js >= 0 and jt >= 0:
+            mapped[name] = [s.rig_names[js], t.rig_names[jt]]
+        else:
+            missing[name] = [side for side, j in (("source", js), ("target", jt)) if j < 0]
+    return {
+        "source_scheme": s.scheme,
+        "target_scheme": t.scheme,
+        "mapped": mapped,
+        "missing": missing,
+        "extra": {"source": s.extra, "target": t.extra},
+    }
+
+
+def _check_paths(source: Path, target: Path, output: Path) -> None:
+    if output.suffix.lower() not in OUTPUT_SUFFIXES:
+        raise InputError(f"output must end in {' or '.join(OUTPUT_SUFFIXES)}", output)
+    out = output.resolve()
+    for p in (source, target):
+        if p.exists() and out == p.resolve():
+            raise InputError("the output would overwrite an input file", output)
+
+
+def prepare_source(clip: LoadedClip, options: RetargetOptions) -> Motion:
+    """The source motion cropped to ``options.frames`` and resampled to ``options.fps``."""
+    motion = clip.motion
+    if options.frames:
+        try:
+            a, b = parse_frame_range(options.frames, motion.num_frames)
+        except ValueError as exc:
+            raise InputError(str(exc), clip.path, "--frames") from None
+        motion = motion.frames(a, b)
+    if options.fps:
+        motion = resample(motion, float(options.fps))
+    return motion
+
+
+def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions) -> RetargetResult:
+    """Retarget a loaded clip onto a loaded target; the report carries timings and the mapping."""
+    t0 = time.perf_counter()
+    if options.init not in INITIALISERS:
+        raise InputError(f"unknown --init {options.init!r}; known: {', '.join(INITIALISERS)}")
+    if options.refine not in REFINERS:
+        raise InputError(f"unknown --refine {options.refine!r}; known: {', '.join(REFINERS)}")
+    motion = prepare_source(clip, options)
+    source = Rig(clip.skeleton, map_rig(clip.skeleton, options.source_map, clip.path), None, motion, str(clip.path))
+    tgt_rig = Rig(target.skeleton, map_rig(target.skeleton, options.target_map, target.path), target.character,
+                  target.motion, str(target.path))
+    pair = prepare_pair(source, tgt_rig, options.source_base, options.target_base)
+    t_prep = time.perf_counter()
+    canon, yaw = canonicalise(source.skeleton, motion, source.mapping, pair.source_ref.forward_local)
+    init_motion = INITIALISERS[options.init](pair, canon)
+    t_init = time.perf_counter()
+    refined, refine_report = REFINERS[options.refine](pair, init_motion)
+    t_refine = time.perf_counter()
+    out = decanonicalise(refined, yaw)
+    report = {
+        "source": str(clip.path),
+        "target": str(target.path),
+        "init": options.init,
+        "refine": options.refine,
+        "frames": out.num_frames,
+        "fps": out.fps,
+        "heading_deg": float(yaw * 180.0 / 3.141592653589793),
+        "reference_pose": {"source": pair.source_ref.base, "target": pair.target_ref.base},
+        "timings_s": {"prepare": t_prep - t0, "init": t_init - t_prep, "refine": t_refine - t_init},
+        "mapping": mapping_report(pair),
+    }
+    report.update(refine_report)
+    return RetargetResult(out, pair, target, report)
+
+
+def write_motion(path: str | Path, result: RetargetResult) -> None:
+    """Write the retargeted motion as BVH (target skeleton) or GLB (target character) by extension."""
+    path = Path(path)
+    target = result.target
+    if path.suffix.lower() == ".bvh":
+        channels = target.bvh_channels
+        units = target.unit if target.bvh_channels is not None else "m"
+        write_bvh(path, target.skeleton, result.motion, channels, units)
+    else:
+        write_glb(path, target.skeleton, target.character, result.motion)
+
+
+def retarget_files(
+    source: str | Path, target: str | Path, output: str | Path, options: RetargetOptions | None = None,
+    report_path: str | Path | None = None,
+) -> dict:
+    """Read, retarget, write the output (atomically) and optionally a JSON report; returns the report."""
+    options = options or RetargetOptions()
+    t0 = time.perf_counter()
+    source, target, output = Path(source), Path(target), Path(output)
+    _check_paths(source, target, output)
+    clip = load_clip(source, options.source_units, options.animation)
+    tgt = load_target(target, options.target_units)
+    result = retarget(clip, tgt, options)
+    write_motion(output, result)
+    report = dict(result.report)
+    report["output"] = str(output)
+    report["wall_time_s"] = time.perf_counter() - t0
+    if report_path is not None:
+        atomic_write_text(report_path, json.dumps(report, indent=2))
+    return report

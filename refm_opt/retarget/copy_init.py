@@ -1,0 +1,159 @@
+"""Copy initialisation: world-space rotation deltas relative to each rig's T-pose reference.
+
+For every canonical joint mapped on both rigs::
+
+    W_target[t] = W_source[t] * conj(W_source_ref) * W_target_ref
+
+so each target bone points where the source bone points, whatever the two
+rigs' rest poses (T or A) and bone-local axes. Target joints that are only
+on the target keep their reference local rotation; extra joints with the
+same name on both rigs copy their local rotation change.
+
+Root: the canonical hips follow the source hips scaled by the hip-height
+ratio ``k = h_target / h_source`` (hips above the lowest foot joint in the
+reference poses). Horizontally ``x_t = k x_s``; vertically the source's
+foot clearance ``c_s`` (5th percentile over frames of its lowest foot joint
+height, i.e. its contact height) maps to the target's ``c_t`` (lowest foot
+joint above the lowest rest vertex, or ``k c_s`` without a mesh):
+``y_t = c_t + k (y_s - c_s)``. Onto the source's own skeleton this is the
+identity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from refm_opt import quaternion as quat
+from refm_opt.canonical import topology
+from refm_opt.kinematics import forward_kinematics, local_from_world, motion_world
+from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.retarget.reference_pose import ReferencePose, choose_base_pose, direction_children, reference_pose
+from refm_opt.skeleton import Character, Motion, Skeleton
+
+FOOT_JOINTS = ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")
+
+
+@dataclass(frozen=True)
+class Rig:
+    """A skeleton with its mapping, and optionally a mesh and a motion (for its base pose).
+
+    Attributes
+    ----------
+    skeleton : Skeleton
+    mapping : RigMapping
+    character : Character or None (targets with a mesh)
+    motion : Motion or None (the source clip, or a target BVH's own frames)
+    path : str or None, the file it came from (for messages)
+    """
+
+    skeleton: Skeleton
+    mapping: RigMapping
+    character: Character | None = None
+    motion: Motion | None = None
+    path: str | None = None
+
+
+@dataclass(frozen=True)
+class RigPair:
+    """Source and target rigs with their reference poses for one retargeting."""
+
+    source: Rig
+    target: Rig
+    source_ref: ReferencePose
+    target_ref: ReferencePose
+
+
+def prepare_pair(source: Rig, target: Rig, source_base: str = "auto", target_base: str = "auto") -> RigPair:
+    """Reference poses of both rigs, with bone directions taken from joints both rigs have.
+
+    ``source_base`` and ``target_base`` choose each base pose (``"auto"``,
+    ``"rest"`` or ``"first"``; see ``choose_base_pose``).
+    """
+    dirs = direction_children(source.mapping, target.mapping)
+    refs = []
+    for rig, policy in ((source, source_base), (target, target_base)):
+        local, root, name = choose_base_pose(rig.skeleton, rig.mapping, rig.motion, policy)
+        refs.append(reference_pose(rig.skeleton, rig.mapping, dirs, local, root, name, rig.path))
+    return RigPair(source, target, refs[0], refs[1])
+
+
+def _foot_indices(mapping: RigMapping) -> list[int]:
+    return [mapping.rig_index(n) for n in FOOT_JOINTS if mapping.rig_index(n) >= 0]
+
+
+def contact_clearance(positions: np.ndarray, mapping: RigMapping) -> float:
+    """Height (m) of the lowest foot joint when in contact: 5th percentile over frames of (T, J, 3) ``positions``."""
+    lowest = positions[:, _foot_indices(mapping), 1].min(axis=1)
+    return float(np.percentile(lowest, 5.0))
+
+
+def copy_retarget(pair: RigPair, motion: Motion | None = None) -> Motion:
+    """Retarget ``motion`` (default: the source rig's motion) onto the target skeleton by copying.
+
+    Returns
+    -------
+    Motion on ``pair.target.skeleton`` with the source's frames and fps.
+    """
+    src, tgt = pair.source, pair.target
+    motion = src.motion if motion is None else motion
+    if motion is None:
+        raise ValueError("copy_retarget needs a source motion")
+    topo = topology()
+    s_pos, s_rot = motion_world(src.skeleton, motion)
+    T = motion.num_frames
+    tskel = tgt.skeleton
+    J = tskel.num_joints
+
+    driven = -np.ones(J, dtype=np.int64)  # target joint -> source joint whose world delta drives it
+    for c in range(len(topo)):
+        js, jt = src.mapping.to_rig[c], tgt.mapping.to_rig[c]
+        if js >= 0 and jt >= 0:
+            driven[jt] = js
+    by_name = {}
+    src_extra = set(src.mapping.extra)
+    for name in tgt.mapping.extra:
+        if name in src_extra and not tskel.is_end[tskel.index[name]]:
+            by_name[tskel.index[name]] = src.skeleton.index[name]
+
+    s_ref_w, t_ref_w = pair.source_ref.world_rotations, pair.target_ref.world_rotations
+    s_ref_l, t_ref_l = pair.source_ref.local_rotations, pair.target_ref.local_rotations
+    world = np.empty((T, J, 4))
+    for j in range(J):
+        js = driven[j]
+        if js >= 0:
+            delta = quat.multiply(s_rot[:, js], quat.conjugate(s_ref_w[js]))
+            world[:, j] = quat.multiply(delta, t_ref_w[j])
+            continue
+        if j in by_name:
+            k = by_name[j]
+            local = quat.multiply(quat.multiply(motion.rotations[:, k], quat.conjugate(s_ref_l[k])), t_ref_l[j])
+        else:
+            local = np.broadcast_to(t_ref_l[j], (T, 4))
+        world[:, j] = local if j == 0 else quat.multiply(world[:, tskel.parents[j]], local)
+    rotations = quat.sign_continuity(local_from_world(tskel, world), axis=0)
+
+    ratio = pair.target_ref.hips_height / pair.source_ref.hips_height
+    c_s = contact_clearance(s_pos, src.mapping)
+    if tgt.character is not None:
+        rest_pos = tskel.rest_world[0]
+        c_t = float(rest_pos[_foot_indices(tgt.mapping), 1].min() - tgt.character.vertices[:, 1].min())
+    else:
+        c_t = ratio * c_s
+    hips_s = s_pos[:, src.mapping.rig_index("Hips")]
+    hips_t = np.empty_like(hips_s)
+    hips_t[:, [0, 2]] = ratio * hips_s[:, [0, 2]]
+    hips_t[:, 1] = c_t + ratio * (hips_s[:, 1] - c_s)
+    root_translation = _root_from_hips(tskel, tgt.mapping, rotations, hips_t)
+    return Motion(rotations, root_translation, motion.fps)
+
+
+def _root_from_hips(skeleton: Skeleton, mapping: RigMapping, rotations: np.ndarray, hips: np.ndarray) -> np.ndarray:
+    """Root translation (T, 3) that puts the mapped hips at ``hips`` (T, 3) given local ``rotations`` (T, J, 4)."""
+    h = mapping.rig_index("Hips")
+    if h == 0:
+        return hips.copy()
+    zero = np.zeros((rotations.shape[0], 3))
+    pos, _ = forward_kinematics(skeleton, rotations, zero, None)
+    return hips - pos[:, h]
