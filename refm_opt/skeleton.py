@@ -16,6 +16,12 @@ from refm_opt import quaternion as quat
 from refm_opt.errors import InputError
 
 
+def _unit_rows(q: np.ndarray) -> np.ndarray:
+    """``q`` (..., 4) with rows renormalised only where they are not unit already (keeps bits intact)."""
+    off = np.abs(np.sum(q * q, axis=-1) - 1.0) > 1e-12
+    return np.where(off[..., None], quat.normalize(q), q) if off.any() else q
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     a = np.ascontiguousarray(a)
     a.setflags(write=False)
@@ -86,7 +92,7 @@ class Skeleton:
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "parents", _frozen(parents))
         object.__setattr__(self, "offsets", _frozen(offsets))
-        object.__setattr__(self, "rest_rotations", _frozen(quat.normalize(rest)))
+        object.__setattr__(self, "rest_rotations", _frozen(_unit_rows(rest)))
         object.__setattr__(self, "is_end", _frozen(is_end))
 
     @property
@@ -174,7 +180,7 @@ class Motion:
             if bad.any():
                 raise InputError("joint translation is not finite (NaN or inf)", where=f"frame {int(np.argmax(bad))}")
             jt = _frozen(jt)
-        object.__setattr__(self, "rotations", _frozen(quat.normalize(rot)))
+        object.__setattr__(self, "rotations", _frozen(_unit_rows(rot)))
         object.__setattr__(self, "root_translation", _frozen(tr))
         object.__setattr__(self, "fps", float(self.fps))
         object.__setattr__(self, "joint_translations", jt)

@@ -390,7 +390,8 @@ def bvh_text(
     BVH has no rest orientations: the written zero pose is the skeleton's
     offsets with identity rotations, and every channel holds the absolute
     local rotation, so world joint positions are preserved exactly.
-    Rotations are written in degrees with ``%.6f`` and unwrapped over time.
+    Numbers are written with nine significant digits (rotations in degrees,
+    unwrapped over time).
     """
     motion.check_skeleton(skeleton)
     if channels is None:
@@ -434,12 +435,12 @@ def bvh_text(
     write_joint(0, 0)
     out.write(f"MOTION\nFrames: {T}\nFrame Time: {1.0 / motion.fps:.8f}\n")
     table = np.stack(columns, axis=1) if columns else np.zeros((T, 0))
-    np.savetxt(out, table, fmt="%.6f", delimiter=" ")
+    np.savetxt(out, table, fmt="%.9g", delimiter=" ")
     return out.getvalue()
 
 
 def _fmt_vec(v: np.ndarray) -> str:
-    return " ".join(f"{x:.6f}" for x in v)
+    return " ".join(f"{x:.9g}" for x in v)
 
 
 def write_bvh(
