@@ -210,6 +210,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="characters", help="output folder")
     p.add_argument("--data", help="shared data folder (holding mpfb2/) or the mpfb2 folder; default $REFM_DATA")
     p.set_defaults(func=cmd_characters)
+
+    from refm_opt.plugins import registry
+
+    for name, (help_text, configure, run) in registry().commands.items():
+        p = sub.add_parser(name, help=help_text)
+        configure(p)
+        p.set_defaults(func=run)
     return parser
 
 

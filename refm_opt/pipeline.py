@@ -22,6 +22,7 @@ from refm_opt.io.bvh import write_bvh
 from refm_opt.io.gltf_write import write_glb
 from refm_opt.io.loaders import LoadedClip, LoadedTarget, load_clip, load_target
 from refm_opt.mapping.rig_mapping import map_rig
+from refm_opt.plugins import ReportContext, registry
 from refm_opt.resample import parse_frame_range, resample
 from refm_opt.retarget.copy_init import Rig, RigPair, copy_retarget, prepare_pair
 from refm_opt.skeleton import Motion
@@ -106,8 +107,12 @@ def prepare_source(clip: LoadedClip, options: RetargetOptions) -> Motion:
     return motion
 
 
-def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions) -> RetargetResult:
-    """Retarget a loaded clip onto a loaded target; the report carries timings and the mapping."""
+def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, with_metrics: bool = False) -> RetargetResult:
+    """Retarget a loaded clip onto a loaded target; the report carries timings and the mapping.
+
+    ``with_metrics`` runs the installed report hooks (``refm_opt.plugins``), e.g. the evaluation
+    package's ``metrics.init`` and ``metrics.final``.
+    """
     t0 = time.perf_counter()
     if options.init not in INITIALISERS:
         raise InputError(f"unknown --init {options.init!r}; known: {', '.join(INITIALISERS)}")
@@ -138,6 +143,12 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions) -
         "mapping": mapping_report(pair),
     }
     report.update(refine_report)
+    if with_metrics:
+        t_metrics = time.perf_counter()
+        context = ReportContext(pair, canon, init_motion, refined)
+        for hook in registry().report_hooks:
+            report.update(hook(context))
+        report["timings_s"]["metrics"] = time.perf_counter() - t_metrics
     return RetargetResult(out, pair, target, report)
 
 
@@ -164,7 +175,7 @@ def retarget_files(
     _check_paths(source, target, output)
     clip = load_clip(source, options.source_units, options.animation)
     tgt = load_target(target, options.target_units)
-    result = retarget(clip, tgt, options)
+    result = retarget(clip, tgt, options, with_metrics=report_path is not None)
     write_motion(output, result)
     report = dict(result.report)
     report["output"] = str(output)

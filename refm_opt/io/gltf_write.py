@@ -19,6 +19,7 @@ from pygltflib import GLTF2
 from refm_opt import quaternion as quat
 from refm_opt.io.atomic import atomic_write_bytes
 from refm_opt.skeleton import Character, Motion, Skeleton
+from refm_opt.skinning import vertex_normals
 
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -53,19 +54,6 @@ class _BinaryBuilder:
 
     def blob(self) -> bytes:
         return b"".join(self.chunks)
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals (V, 3) of a triangle mesh (zero-area vertices get +Y)."""
-    tri = vertices[faces]
-    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    vn = np.zeros_like(vertices)
-    for k in range(3):
-        np.add.at(vn, faces[:, k], fn)
-    n = np.linalg.norm(vn, axis=1, keepdims=True)
-    out = np.divide(vn, n, out=np.zeros_like(vn), where=n > 1e-20)
-    out[n[:, 0] <= 1e-20] = [0.0, 1.0, 0.0]
-    return out
 
 
 def _matrix(t: np.ndarray, q: np.ndarray) -> np.ndarray:

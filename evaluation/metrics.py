@@ -1,0 +1,56 @@
+"""All metrics of a motion on a target character, as one JSON-ready dict.
+
+Keys: ``pen``, ``pen_strict``, ``rest_pen``, ``rest_pen_strict`` (the
+character's rest-pose floor), ``curv`` (m/s^2), ``mse`` (height-normalised,
+``None`` without ground truth), ``sem_sim`` (``None`` without an encoder),
+``foot_skate`` (m/s), ``frames``.
+"""
+
+from __future__ import annotations
+
+from refm_opt.mapping.rig_mapping import RigMapping, map_rig
+from refm_opt.skeleton import Character, Motion, Skeleton
+
+from evaluation.motion_metrics import (
+    SemanticEncoder,
+    curvature,
+    foot_skating,
+    position_error,
+    semantic_similarity,
+)
+from evaluation.penetration import PenetrationMetric
+
+
+class MotionEvaluator:
+    """Metrics of motions on one character (the penetration set-up is built once).
+
+    Parameters
+    ----------
+    character : the skinned target.
+    mapping : its canonical mapping (default: ``map_rig``).
+    encoder : optional semantic encoder for Sem_sim.
+    """
+
+    def __init__(self, character: Character, mapping: RigMapping | None = None,
+                 encoder: SemanticEncoder | None = None):
+        self.character = character
+        self.mapping = mapping or map_rig(character.skeleton)
+        self.encoder = encoder
+        self.pen = PenetrationMetric(character, self.mapping)
+        self.floor = float(character.vertices[:, 1].min())
+
+    def evaluate(
+        self,
+        motion: Motion,
+        source: tuple[Skeleton, RigMapping, Motion] | None = None,
+        ground_truth: tuple[Skeleton, RigMapping, Motion] | None = None,
+    ) -> dict:
+        """The metric dict of ``motion`` (on the character's skeleton)."""
+        sk = self.character.skeleton
+        out = self.pen.evaluate(motion).as_dict()
+        out["curv"] = curvature(sk, self.mapping, motion)
+        out["mse"] = None if ground_truth is None else position_error(sk, self.mapping, motion, *ground_truth)
+        out["sem_sim"] = semantic_similarity(self.encoder, source, (sk, self.mapping, motion))
+        out["foot_skate"] = foot_skating(sk, self.mapping, motion, self.floor)
+        out["frames"] = motion.num_frames
+        return out

@@ -1,0 +1,290 @@
+"""Self-penetration rate (Pen), after STaR and the ReFM report's appendix.
+
+Definition (standard Pen): pose the mesh by linear blend skinning; for each
+query group (each arm with its hand, each leg, the head; see
+``body_regions``) and each of its vertices ``q``, take the nearest vertex
+``r`` of the rest of the body; ``q`` penetrates when ``(r - q) . n_r > 0``,
+``n_r`` the posed outward normal at ``r``. Pen = penetrating query vertices
+/ (T x query vertices).
+
+Choices:
+
+- Normals: area-weighted vertex normals of the rest mesh, turned by each
+  vertex's blended skinning matrix and renormalised (no per-frame mesh
+  normals: cheaper, and equal up to the skinning's shear).
+- Vertices used by no triangle are left out of both sets.
+- **Strict** variant: the open ring where a limb meets the torso makes the
+  sign random for limb vertices far from the body. Strict Pen (a) skips query
+  vertices within ``query_radius`` x (root bone length) of the group's root
+  joint (shoulder, hip, head joint; rest pose), (b) ignores the reference
+  vertices of the part adjacent to the group's root (the clavicle's skin for
+  an arm: the armpit; the hips' for a leg: the groin; the neck's for the
+  head; ``body_regions.GROUP_JUNCTION``), and (c) does not count a hit whose
+  nearest reference vertex lies on the open border of the remaining
+  reference surface (edges used by one triangle only). The denominator is
+  T x the strict query vertices.
+- Every result carries the character's rest-pose floor (both variants on
+  the rest pose), since a character can score above zero standing still.
+
+Speed: per frame one KD-tree per body part, shared by all groups; a group
+searches the part nearest to it first, then only the points whose distance
+to another part's bounding box can still beat their best; frames run on
+two threads.
+``penetration_naive`` is a brute-force reference with the same definition.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+
+from evaluation.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, BodyRegions, body_regions
+from refm_opt.kinematics import motion_world
+from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.skeleton import Character, Motion
+from refm_opt.skinning import skin_with_normals, vertex_normals
+
+
+@dataclass(frozen=True)
+class PenConfig:
+    """Strict variant: query vertices this close to the group root (fraction of its root bone length) are skipped."""
+
+    query_radius: float = 0.35
+
+
+@dataclass(frozen=True)
+class GroupSets:
+    """Vertex index sets of one query group."""
+
+    query: np.ndarray  # (Q,) standard query vertices
+    strict_query: np.ndarray  # (Q,) bool: kept by the strict variant
+    parts: list[int]  # reference parts (indices into PARTS): every part outside the group
+    junction: int  # the part the strict variant ignores (index into PARTS)
+    border: np.ndarray  # (V,) bool: on the open border of the strict reference surface
+
+
+@dataclass(frozen=True)
+class PenResult:
+    """Pen and strict Pen over a clip, per frame, and the rest-pose floors."""
+
+    pen: float
+    pen_strict: float
+    per_frame: np.ndarray  # (T,)
+    per_frame_strict: np.ndarray  # (T,)
+    rest_pen: float
+    rest_pen_strict: float
+    penetrating: np.ndarray | None = field(default=None, repr=False)  # (T, V) bool if requested
+
+    def as_dict(self) -> dict:
+        """JSON-ready scalars."""
+        return {"pen": self.pen, "pen_strict": self.pen_strict, "rest_pen": self.rest_pen,
+                "rest_pen_strict": self.rest_pen_strict}
+
+
+def _open_border(faces: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """(V,) bool: vertices on edges used by exactly one of the faces whose vertices are all in ``keep``."""
+    f = faces[np.all(keep[faces], axis=1)]
+    border = np.zeros(keep.shape[0], bool)
+    if f.size == 0:
+        return border
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    border[uniq[counts == 1].ravel()] = True
+    return border
+
+
+class PenetrationMetric:
+    """Pen of motions on one character: regions, index sets and normals computed once.
+
+    Parameters
+    ----------
+    character : the skinned target.
+    mapping : its canonical mapping.
+    config : strict-variant radius.
+    workers : processes that share the frames of a clip (forked; 1 runs in this process).
+    """
+
+    def __init__(self, character: Character, mapping: RigMapping, config: PenConfig = PenConfig(), workers: int = 2):
+        self.workers = workers
+        self.character = character
+        self.mapping = mapping
+        self.config = config
+        self.regions: BodyRegions = body_regions(character, mapping)
+        self.rest_normals = vertex_normals(character.vertices, character.faces)
+        used = np.zeros(character.num_vertices, bool)
+        used[character.faces.ravel()] = True
+        self.groups: dict[str, GroupSets] = {}
+        rest = character.vertices
+        self.part_index = [np.flatnonzero((self.regions.parts == k) & used) for k in range(len(PARTS))]
+        for g in QUERY_GROUPS:
+            in_g = self.regions.mask(g) & used
+            query = np.flatnonzero(in_g)
+            if query.size == 0:
+                continue
+            root = self.regions.root_positions[g]
+            length = self.regions.root_bone_lengths[g]
+            strict_q = np.linalg.norm(rest[query] - root, axis=1) > config.query_radius * length
+            junction = PARTS.index(GROUP_JUNCTION[g])
+            parts = [k for k, idx in enumerate(self.part_index) if idx.size and not in_g[idx[0]]]
+            strict_ref = used & ~in_g & (self.regions.parts != junction)
+            self.groups[g] = GroupSets(query, strict_q, parts, junction, _open_border(character.faces, strict_ref))
+        # Flat arrays over all groups' query points, for the per-frame search.
+        sets = list(self.groups.values())
+        self._query = np.concatenate([s.query for s in sets])
+        self._group_of = np.concatenate([np.full(s.query.size, g) for g, s in enumerate(sets)])
+        self._strict_query = np.concatenate([s.strict_query for s in sets])
+        self._borders = np.stack([s.border for s in sets])
+        self._serves = {k: np.concatenate([np.full(s.query.size, k in s.parts) for s in sets]) for k in range(len(PARTS))}
+        self._serves_strict = {k: np.concatenate([np.full(s.query.size, k in s.parts and k != s.junction) for s in sets])
+                               for k in range(len(PARTS))}
+        self._part_order = [k for k in range(len(PARTS)) if self.part_index[k].size]
+        self._serves_table = np.stack([self._serves[k] for k in self._part_order])  # (P, N)
+        self._serves_strict_table = np.stack([self._serves_strict[k] for k in self._part_order])
+        self._rest_result = None
+
+    @property
+    def num_query(self) -> tuple[int, int]:
+        """Query vertex counts (standard, strict)."""
+        return (sum(s.query.size for s in self.groups.values()),
+                sum(int(s.strict_query.sum()) for s in self.groups.values()))
+
+    def _frame(self, verts: np.ndarray, normals: np.ndarray, flags: np.ndarray | None) -> tuple[int, int]:
+        """Penetrating counts (standard, strict) of one posed frame (V, 3).
+
+        All groups' query points are searched together, one part at a time (nearest parts first);
+        a part is searched only for the points it may serve and whose distance to its bounding
+        box can still beat their best.
+        """
+        q = verts[self._query]
+        N = q.shape[0]
+        best, best_s = np.full(N, np.inf), np.full(N, np.inf)
+        near, near_s = np.zeros(N, np.int64), np.full(N, -1, np.int64)
+        parts = self._part_order
+        lo = np.stack([verts[self.part_index[k]].min(axis=0) for k in parts])[:, None]  # (P, 1, 3)
+        hi = np.stack([verts[self.part_index[k]].max(axis=0) for k in parts])[:, None]
+        gap = np.maximum(np.maximum(lo - q[None], q[None] - hi), 0.0)
+        gap2 = np.where(self._serves_table, np.einsum("pnd,pnd->pn", gap, gap), np.inf)  # (P, N)
+        trees = {}
+
+        def search(p: int, cand: np.ndarray, bounded: bool) -> None:
+            k = parts[p]
+            if p not in trees:
+                trees[p] = cKDTree(verts[self.part_index[k]], balanced_tree=False, compact_nodes=False)
+            serves_s = self._serves_strict[k][cand]
+            ub = float(np.where(serves_s, best_s[cand], best[cand]).max()) if bounded else np.inf
+            d, i = trees[p].query(q[cand], distance_upper_bound=ub)
+            hit = np.isfinite(d)
+            cand, d, gi, serves_s = cand[hit], d[hit], self.part_index[k][i[hit]], serves_s[hit]
+            upd = d < best[cand]
+            best[cand[upd]], near[cand[upd]] = d[upd], gi[upd]
+            upd = serves_s & (d < best_s[cand])
+            best_s[cand[upd]], near_s[cand[upd]] = d[upd], gi[upd]
+
+        # Pass 1: each point searches the part nearest to it that serves both variants (tight first bounds).
+        strict_gap2 = np.where(self._serves_strict_table, gap2, np.inf)
+        first = np.argmin(strict_gap2, axis=0)
+        for p in range(len(parts)):
+            cand = np.flatnonzero(first == p)
+            if cand.size:
+                search(p, cand, bounded=False)
+        # Pass 2: every other part, for the points whose box distance can still beat their best.
+        for p in range(len(parts)):
+            bound = np.where(self._serves_strict[parts[p]], best_s, best)
+            cand = np.flatnonzero((first != p) & (gap2[p] < bound * bound))
+            if cand.size:
+                search(p, cand, bounded=True)
+        pen = np.einsum("nd,nd->n", verts[near] - q, normals[near]) > 0
+        safe = np.maximum(near_s, 0)
+        pen_s = (np.einsum("nd,nd->n", verts[safe] - q, normals[safe]) > 0) & (near_s >= 0)
+        pen_s &= self._strict_query & ~self._borders[self._group_of, safe]
+        if flags is not None:
+            flags[self._query[pen]] = True
+        return int(pen.sum()), int(pen_s.sum())
+
+    def evaluate_world(self, positions: np.ndarray, world_rotations: np.ndarray, keep_flags: bool = False) -> PenResult:
+        """Pen of posed joints (T, J, 3) and (T, J, 4); ``keep_flags`` keeps (T, V) penetrating flags.
+
+        Frames are split between ``self.workers`` forked processes when there are enough of them.
+        """
+        T = positions.shape[0]
+        nq, nq_s = self.num_query
+        spans = np.array_split(np.arange(T), self.workers if T >= 8 * self.workers else 1)
+        if len(spans) > 1 and "fork" in multiprocessing.get_all_start_methods():
+            global _FORKED_METRIC
+            _FORKED_METRIC = self
+            ctx = multiprocessing.get_context("fork")
+            with ProcessPoolExecutor(len(spans), mp_context=ctx) as pool:
+                parts = list(pool.map(_count_span, [(positions[s], world_rotations[s], keep_flags) for s in spans]))
+            _FORKED_METRIC = None
+        else:
+            parts = [self._count(positions, world_rotations, keep_flags)]
+        counts = np.concatenate([p[0] for p in parts])
+        flags = np.concatenate([p[1] for p in parts]) if keep_flags else None
+        per = counts[:, 0] / max(nq, 1)
+        per_s = counts[:, 1] / max(nq_s, 1)
+        rest = self.rest_floor()
+        return PenResult(float(per.mean()), float(per_s.mean()), per, per_s, rest[0], rest[1], flags)
+
+    def _count(self, positions: np.ndarray, world_rotations: np.ndarray, keep_flags: bool):
+        """Penetrating counts (T, 2) of posed frames, and (T, V) flags if asked."""
+        T = positions.shape[0]
+        counts = np.zeros((T, 2), np.int64)
+        flags = np.zeros((T, self.character.num_vertices), bool) if keep_flags else None
+        chunk = 16  # skin a few frames at a time: bounded memory for long clips
+        for a in range(0, T, chunk):
+            verts, normals = skin_with_normals(self.character, positions[a:a + chunk], world_rotations[a:a + chunk],
+                                               self.rest_normals)
+            for k in range(verts.shape[0]):
+                counts[a + k] = self._frame(verts[k], normals[k], None if flags is None else flags[a + k])
+        return counts, flags
+
+    def evaluate(self, motion: Motion, keep_flags: bool = False) -> PenResult:
+        """Pen of ``motion`` on the character's skeleton."""
+        pos, rot = motion_world(self.character.skeleton, motion)
+        return self.evaluate_world(pos, rot, keep_flags)
+
+    def rest_floor(self) -> tuple[float, float]:
+        """(Pen, strict Pen) of the character's rest pose."""
+        if self._rest_result is None:
+            nq, nq_s = self.num_query
+            c, cs = self._frame(self.character.vertices, self.rest_normals, None)
+            self._rest_result = (c / max(nq, 1), cs / max(nq_s, 1))
+        return self._rest_result
+
+
+_FORKED_METRIC: "PenetrationMetric | None" = None
+
+
+def _count_span(args):
+    """Worker side of ``evaluate_world``: the metric comes with the fork."""
+    return _FORKED_METRIC._count(*args)
+
+
+def penetration_naive(metric: PenetrationMetric, positions: np.ndarray, world_rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Brute-force per-frame (Pen, strict Pen), (T,) each, with the definition of ``PenetrationMetric``.
+
+    For small meshes only: O(T x V^2) distances.
+    """
+    ch = metric.character
+    verts, normals = skin_with_normals(ch, positions, world_rotations, metric.rest_normals)
+    nq, nq_s = metric.num_query
+    T = positions.shape[0]
+    per, per_s = np.zeros(T), np.zeros(T)
+    for t in range(T):
+        v, n = verts[t], normals[t]
+        for sets in metric.groups.values():
+            ref = np.concatenate([metric.part_index[k] for k in sets.parts])
+            keep = metric.regions.parts[ref] != sets.junction
+            for qi, q_id in enumerate(sets.query):
+                d = np.linalg.norm(v[ref] - v[q_id], axis=1)
+                r = ref[np.argmin(d)]
+                per[t] += np.dot(v[r] - v[q_id], n[r]) > 0
+                if sets.strict_query[qi] and keep.any():
+                    rs = ref[keep][np.argmin(d[keep])]
+                    per_s[t] += (np.dot(v[rs] - v[q_id], n[rs]) > 0) and not sets.border[rs]
+    return per / max(nq, 1), per_s / max(nq_s, 1)

@@ -1,0 +1,71 @@
+"""The evaluation package's extensions of ``refm``: the ``eval`` command and report metrics."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from refm_opt.plugins import Registry, ReportContext
+
+
+def report_metrics(ctx: ReportContext) -> dict:
+    """``metrics.init`` and ``metrics.final`` of a retargeting (target must have a mesh)."""
+    from evaluation.metrics import MotionEvaluator
+
+    target = ctx.pair.target
+    if target.character is None:
+        return {"metrics": None}
+    evaluator = MotionEvaluator(target.character, target.mapping)
+    source = (ctx.pair.source.skeleton, ctx.pair.source.mapping, ctx.source_motion)
+    init = evaluator.evaluate(ctx.init_motion, source)
+    final = init if ctx.final_motion is ctx.init_motion else evaluator.evaluate(ctx.final_motion, source)
+    return {"metrics": {"init": init, "final": dict(final)}}
+
+
+def configure_eval(p: argparse.ArgumentParser) -> None:
+    p.add_argument("motion", help="motion on the target's skeleton (.bvh, .glb, .gltf)")
+    p.add_argument("--target", required=True, help="the skinned target character (.glb/.gltf)")
+    p.add_argument("--source", help="the source clip (for Sem_sim)")
+    p.add_argument("--gt", help="ground-truth motion on the target (for MSE)")
+    p.add_argument("--units", default="auto", help="BVH length unit of MOTION and GT")
+    p.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    from evaluation.metrics import MotionEvaluator
+    from refm_opt.errors import InputError
+    from refm_opt.io.atomic import atomic_write_text
+    from refm_opt.io.loaders import load_clip, load_target
+    from refm_opt.mapping.rig_mapping import map_rig
+    from refm_opt.motion_alignment import motion_for_skeleton
+
+    target = load_target(args.target)
+    if target.character is None:
+        raise InputError("refm eval needs a skinned character as --target", args.target)
+    clip = load_clip(args.motion, args.units)
+    motion = motion_for_skeleton(clip.motion, clip.skeleton, target.skeleton, args.motion)
+    evaluator = MotionEvaluator(target.character, map_rig(target.skeleton, None, args.target))
+    gt = None
+    if args.gt:
+        g = load_clip(args.gt, args.units)
+        if g.motion.num_frames != motion.num_frames:
+            raise InputError(f"ground truth has {g.motion.num_frames} frames, the motion {motion.num_frames}", args.gt)
+        gt = (g.skeleton, map_rig(g.skeleton, None, args.gt), g.motion)
+    source = None
+    if args.source:
+        s = load_clip(args.source)
+        source = (s.skeleton, map_rig(s.skeleton, None, args.source), s.motion)
+    metrics = evaluator.evaluate(motion, source, gt)
+    result = {"motion": str(args.motion), "target": str(args.target), **metrics}
+    for key, value in result.items():
+        shown = "null" if value is None else (f"{value:.4f}" if isinstance(value, float) else value)
+        print(f"{key:16s} {shown}")
+    if args.json:
+        atomic_write_text(args.json, json.dumps(result, indent=2))
+    return 0
+
+
+def register(registry: Registry) -> None:
+    """Entry point of the ``refm.plugins`` group."""
+    registry.commands["eval"] = ("print the metrics of a motion on a target character", configure_eval, run_eval)
+    registry.report_hooks.append(report_metrics)
