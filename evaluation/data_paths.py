@@ -17,3 +17,22 @@ def shared_data(arg: str | None = None) -> Path:
 def shared_clips(data: Path) -> list[Path]:
     """Every BVH clip of both CMU subsets, sorted."""
     return sorted((data / "cmu").glob("*/*.bvh"))
+
+
+def character_files(data: Path, folder: Path, presets_only: bool = False) -> dict[str, Path]:
+    """Name -> character file: the generated presets (written once into ``folder``) and the Quaternius ones."""
+    from refm_opt.characters.mpfb2 import PRESETS, preset_character
+    from refm_opt.io.gltf_write import write_glb
+
+    folder.mkdir(parents=True, exist_ok=True)
+    out = {}
+    for name in PRESETS:
+        path = folder / f"{name}.glb"
+        if not path.is_file():
+            ch = preset_character(data / "mpfb2", name)
+            write_glb(path, ch.skeleton, ch)
+        out[name] = path
+    if not presets_only:
+        for path in sorted((data / "characters" / "quaternius").glob("*.gltf")):
+            out[path.stem] = path
+    return out

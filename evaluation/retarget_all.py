@@ -20,28 +20,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from evaluation.data_paths import shared_clips, shared_data
-from refm_opt.characters.mpfb2 import PRESETS, preset_character
+from evaluation.data_paths import character_files, shared_clips, shared_data
 from refm_opt.errors import InputError
-from refm_opt.io.gltf_write import write_glb
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.kinematics import motion_world
 from refm_opt.pipeline import RetargetOptions, retarget, write_motion
-
-
-def characters(data: Path, folder: Path) -> dict[str, Path]:
-    """Name -> character file: the generated presets (written once into ``folder``) and the Quaternius ones."""
-    folder.mkdir(parents=True, exist_ok=True)
-    out = {}
-    for name in PRESETS:
-        path = folder / f"{name}.glb"
-        if not path.is_file():
-            ch = preset_character(data / "mpfb2", name)
-            write_glb(path, ch.skeleton, ch)
-        out[name] = path
-    for path in sorted((data / "characters" / "quaternius").glob("*.gltf")):
-        out[path.stem] = path
-    return out
 
 
 def run_pair(clip_path: Path, target_path: Path, out_path: Path, clip_cache: dict, target_cache: dict) -> dict:
@@ -78,7 +61,7 @@ def main(argv: list[str] | None = None) -> None:
     data = shared_data(args.data)
     out = Path(args.output)
     scratch = out / "retargeted"
-    chars = characters(data, out / "characters")
+    chars = character_files(data, out / "characters")
     clips = shared_clips(data)
     log_path = out / "results.jsonl"
     done = set()

@@ -140,3 +140,26 @@ def test_mismatched_skeleton_is_an_input_error(demo_clip, demo_target):
 
     with pytest.raises(InputError, match="mismatched skeleton"):
         motion_world(demo_target.skeleton, demo_clip.motion)
+
+
+def test_eval_command_and_report_metrics(tmp_path, demo_paths):
+    out, rep = tmp_path / "o.bvh", tmp_path / "r.json"
+    assert main(["retarget", str(demo_paths[0]), "--target", str(demo_paths[1]), "-o", str(out),
+                 "--frames", "0:20", "--report", str(rep)]) == 0
+    report = json.loads(rep.read_text())
+    for stage in ("init", "final"):
+        m = report["metrics"][stage]
+        assert {"pen", "pen_strict", "curv", "mse", "sem_sim", "foot_skate", "rest_pen", "rest_pen_strict"} <= set(m)
+        assert 0.0 <= m["pen_strict"] <= m["pen"] <= 1.0 and m["sem_sim"] is None
+    js = tmp_path / "m.json"
+    res = run_cli("eval", str(out), "--target", str(demo_paths[1]), "--gt", str(out), "--json", str(js))
+    assert res.returncode == 0, res.stderr
+    metrics = json.loads(js.read_text())
+    assert metrics["frames"] == 20 and metrics["mse"] == pytest.approx(0.0, abs=1e-6)
+    # The BVH lists the joints in another order and end joints as End Sites: same metrics as the report.
+    assert metrics["pen"] == pytest.approx(report["metrics"]["final"]["pen"], abs=0.002)
+
+
+def test_eval_rejects_mismatched_skeleton(tmp_path, demo_paths, cmu131_path):
+    res = run_cli("eval", str(cmu131_path), "--target", str(demo_paths[1]))
+    assert res.returncode == 2 and "mismatched skeleton" in res.stderr

@@ -1,0 +1,56 @@
+"""Dataset run over the shared data: every CMU clip onto every preset character, per method.
+
+Writes ``DIR/results.jsonl`` (one line per pair, resumable), ``DIR/tables.md``
+(means per method, per character, per clip subset; paired deltas against the
+baseline with 95% cluster-bootstrap intervals over characters) and prints the
+same. Usage::
+
+    python -m evaluation.run_dataset -o DIR [--methods copy[,copy+direct]] [--baseline copy]
+        [--max-frames 120] [--fps 30] [--quaternius] [--data DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from evaluation.data_paths import character_files, shared_clips, shared_data
+from evaluation.dataset import Pair, deltas_table, paired_deltas, run_pairs, summary_table
+
+DELTA_METRICS = ("pen", "pen_strict", "curv", "foot_skate")
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-o", "--output", required=True)
+    ap.add_argument("--data")
+    ap.add_argument("--methods", default="copy", help="comma-separated init[+refine] names")
+    ap.add_argument("--baseline", default="copy")
+    ap.add_argument("--max-frames", type=int, default=120, help="first N frames of each clip (after --fps)")
+    ap.add_argument("--fps", type=float, default=30.0, help="resample clips to this rate first")
+    ap.add_argument("--quaternius", action="store_true", help="also the two Quaternius characters")
+    args = ap.parse_args(argv)
+    data = shared_data(args.data)
+    out = Path(args.output)
+    chars = character_files(data, out / "characters", presets_only=not args.quaternius)
+    pairs = [Pair(str(c), name, str(path), method, c.parent.name)
+             for method in args.methods.split(",") for name, path in chars.items() for c in shared_clips(data)]
+    rows = run_pairs(pairs, out / "results.jsonl", fps=args.fps, max_frames=args.max_frames)
+    sections = [("Mean per method", summary_table(rows, "method")),
+                ("Mean per character", summary_table(rows, "target/method")),
+                ("Mean per clip subset", summary_table(rows, "group/method"))]
+    deltas = [d for m in DELTA_METRICS for d in paired_deltas(rows, args.baseline, m)]
+    if deltas:
+        sections.append((f"Paired deltas vs {args.baseline} (95% cluster bootstrap over characters)", deltas_table(deltas)))
+    text = "\n\n".join(f"## {title}\n\n{table}" for title, table in sections)
+    (out / "tables.md").write_text(text + "\n")
+    failed = [r for r in rows if not r.get("ok")]
+    print(json.dumps({"pairs": len(rows), "failed": len(failed), "deltas": deltas}))
+    print(text)
+    for r in failed:
+        print(f"FAILED {r['source']} -> {r['target']} ({r['method']}): {r['error']}")
+
+
+if __name__ == "__main__":
+    main()

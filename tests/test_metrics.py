@@ -1,0 +1,174 @@
+"""Metrics: analytic penetration cases, fast vs naive Pen, Curv, MSE, foot skating, bootstrap."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from evaluation.dataset import cluster_bootstrap, paired_deltas, summary_table
+from evaluation.motion_metrics import curvature, foot_skating, position_error, rig_height
+from evaluation.penetration import PenetrationMetric, penetration_naive
+from refm_opt import quaternion as quat
+from refm_opt.kinematics import forward_kinematics
+from refm_opt.mapping.rig_mapping import map_rig
+from refm_opt.skeleton import Character, Motion
+
+
+def capsule(radius: float, length: float, axis: int, centre, count: int = 32) -> trimesh.Trimesh:
+    mesh = trimesh.creation.capsule(height=length, radius=radius, count=[count, count])
+    if axis == 0:
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    elif axis == 1:
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    mesh.apply_translation(centre)
+    return mesh
+
+
+def inside_capsule(points, radius, a, b) -> np.ndarray:
+    ab = b - a
+    t = np.clip((points - a) @ ab / (ab @ ab), 0, 1)
+    return np.linalg.norm(points - (a + t[:, None] * ab), axis=1) < radius
+
+
+def body_with_arm(skeleton, depth: float, side: str = "Left"):
+    """A torso capsule (Spine1) and one arm capsule (LeftArm or RightArm) pushed ``depth`` into it."""
+    m = map_rig(skeleton)
+    spine = skeleton.rest_world[0][m.rig_index("Spine1")]
+    torso = capsule(0.15, 0.5, 1, spine)
+    sign = 1.0 if side == "Left" else -1.0
+    arm_centre = spine + np.array([sign * (0.15 + 0.2 - depth), 0.0, 0.0])
+    arm = capsule(0.05, 0.3, 0, arm_centre)
+    verts = np.concatenate([torso.vertices, arm.vertices])
+    faces = np.concatenate([torso.faces, arm.faces + len(torso.vertices)])
+    joints = np.zeros((len(verts), 1), np.int64)
+    joints[: len(torso.vertices)] = m.rig_index("Spine1")
+    joints[len(torso.vertices):] = m.rig_index(f"{side}Arm")
+    ch = Character("capsules", skeleton, verts, faces, joints, np.ones((len(verts), 1)))
+    a = arm_centre - np.array([0.15, 0, 0])
+    b = arm_centre + np.array([0.15, 0, 0])
+    expected = inside_capsule(arm.vertices, 0.15, spine - [0, 0.25, 0], spine + [0, 0.25, 0]).mean()
+    return ch, m, float(expected), (a, b)
+
+
+def rest_frames(skeleton, n=1):
+    rot = np.broadcast_to(skeleton.rest_rotations, (n, skeleton.num_joints, 4))
+    return forward_kinematics(skeleton, rot, np.broadcast_to(skeleton.offsets[0], (n, 3)))
+
+
+@pytest.mark.parametrize("depth", [0.08, 0.15])
+def test_intersecting_capsules_give_the_inside_fraction(demo_target, depth):
+    ch, m, expected, _ = body_with_arm(demo_target.skeleton, depth)
+    metric = PenetrationMetric(ch, m, workers=1)
+    pos, rot = rest_frames(ch.skeleton)
+    result = metric.evaluate_world(pos, rot)
+    assert expected > 0.05
+    assert result.pen == pytest.approx(expected, abs=0.03)
+
+
+def test_pen_grows_with_depth(demo_target):
+    pens = []
+    for depth in np.linspace(-0.05, 0.2, 6):  # from a 5 cm gap to 20 cm deep
+        ch, m, _, _ = body_with_arm(demo_target.skeleton, depth)
+        pos, rot = rest_frames(ch.skeleton)
+        pens.append(PenetrationMetric(ch, m, workers=1).evaluate_world(pos, rot).pen)
+    assert pens[0] < 0.01
+    assert all(b >= a for a, b in zip(pens, pens[1:])) and pens[-1] > pens[1] + 0.1
+
+
+def test_mirrored_poses_give_equal_pen(demo_target):
+    results = []
+    for side in ("Left", "Right"):
+        ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1, side)
+        pos, rot = rest_frames(ch.skeleton)
+        results.append(PenetrationMetric(ch, m, workers=1).evaluate_world(pos, rot))
+    assert results[0].pen == pytest.approx(results[1].pen, abs=0.01)
+
+
+def test_fast_matches_naive(demo_target, rng):
+    ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1)
+    metric = PenetrationMetric(ch, m, workers=1)
+    sk = ch.skeleton
+    T = 4
+    rot = np.broadcast_to(sk.rest_rotations, (T, sk.num_joints, 4)).copy()
+    arm = m.rig_index("LeftArm")
+    for t in range(T):  # swing the arm into and out of the torso
+        turn = quat.from_axis_angle(np.array([0.0, 0, 1.0]), rng.uniform(-0.6, 0.6))
+        rot[t, arm] = quat.multiply(turn, rot[t, arm])
+    pos, wrot = forward_kinematics(sk, rot, np.broadcast_to(sk.offsets[0], (T, 3)))
+    fast = metric.evaluate_world(pos, wrot)
+    naive, naive_strict = penetration_naive(metric, pos, wrot)
+    np.testing.assert_allclose(fast.per_frame, naive, atol=1e-12)
+    np.testing.assert_allclose(fast.per_frame_strict, naive_strict, atol=1e-12)
+    metric2 = PenetrationMetric(ch, m, workers=2)
+    np.testing.assert_allclose(metric2.evaluate_world(pos, wrot).per_frame, naive, atol=1e-12)
+
+
+def test_character_rest_pose_floor(demo_target):
+    metric = PenetrationMetric(demo_target.character, map_rig(demo_target.skeleton))
+    pen, strict = metric.rest_floor()
+    print(f"rest-pose floor of the demo character: Pen {pen:.4f}, strict {strict:.4f}")
+    assert pen < 0.15  # the open-ring artefact the strict variant removes
+    assert strict < 0.005
+
+
+def _moving(skeleton, T, fps, root_fn):
+    t = np.arange(T) / fps
+    rot = np.broadcast_to(skeleton.rest_rotations, (T, skeleton.num_joints, 4))
+    return Motion(rot, skeleton.offsets[0] + root_fn(t), fps)
+
+
+def test_curvature_of_constant_acceleration(demo_target):
+    sk = demo_target.skeleton
+    m = map_rig(sk)
+    motion = _moving(sk, 30, 60.0, lambda t: np.stack([0 * t, 0.5 * 2.0 * t**2, 0 * t], axis=1))
+    assert curvature(sk, m, motion) == pytest.approx(2.0, rel=1e-6)
+
+
+def test_foot_skating(demo_target):
+    sk = demo_target.skeleton
+    m = map_rig(sk)
+    still = _moving(sk, 20, 30.0, lambda t: np.zeros((t.size, 3)))
+    sliding = _moving(sk, 20, 30.0, lambda t: np.stack([0.5 * t, 0 * t, 0 * t], axis=1))
+    floor = float(demo_target.character.vertices[:, 1].min())
+    assert foot_skating(sk, m, still, floor) == pytest.approx(0.0, abs=1e-9)
+    assert foot_skating(sk, m, sliding, floor) == pytest.approx(0.5, rel=1e-6)
+
+
+def test_position_error(demo_target):
+    sk = demo_target.skeleton
+    m = map_rig(sk)
+    a = _moving(sk, 10, 30.0, lambda t: np.zeros((t.size, 3)))
+    b = _moving(sk, 10, 30.0, lambda t: np.tile([0.1, 0.0, 0.0], (t.size, 1)))
+    assert position_error(sk, m, a, sk, m, a) == 0.0
+    h = rig_height(sk, m)
+    assert 1.4 < h < 1.9
+    assert position_error(sk, m, b, sk, m, a) == pytest.approx(0.1 / h, rel=1e-9)
+
+
+def test_cluster_bootstrap_and_paired_deltas(rng):
+    clusters = np.repeat(np.arange(5), 10)
+    assert cluster_bootstrap(np.full(50, 0.3), clusters, 500) == pytest.approx((0.3, 0.3))
+    deltas = rng.normal(0.0, 1.0, 50) + clusters * 0.5  # between-cluster spread dominates
+    lo, hi = cluster_bootstrap(deltas, clusters, 2000)
+    assert lo < deltas.mean() < hi and hi - lo > 0.5
+    rows = []
+    for c in range(5):
+        for s in range(4):
+            rows.append({"ok": True, "source": f"s{s}", "target": f"c{c}", "method": "copy", "pen": 0.2})
+            rows.append({"ok": True, "source": f"s{s}", "target": f"c{c}", "method": "direct", "pen": 0.15})
+    d = paired_deltas(rows, "copy", "pen", 200)[0]
+    assert d["delta"] == pytest.approx(-0.05) and d["relative"] == pytest.approx(-0.25) and d["clusters"] == 5
+    table = summary_table(rows, "method")
+    assert "| copy | 20 |" in table and "0.2000" in table
+
+
+def test_render_and_plot(tmp_path, demo_target):
+    from evaluation.render import plot_pen_over_time, render_frames
+
+    ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1)
+    sk = ch.skeleton
+    motion = Motion(np.broadcast_to(sk.rest_rotations, (3, sk.num_joints, 4)), np.tile(sk.offsets[0], (3, 1)), 30.0)
+    metric = PenetrationMetric(ch, m, workers=1)
+    results = render_frames(ch, {"rest": motion}, [0, 2], metric, tmp_path / "f.png")
+    plot_pen_over_time(results, 30.0, tmp_path / "p.png")
+    assert (tmp_path / "f.png").stat().st_size > 1000 and (tmp_path / "p.png").stat().st_size > 1000
+    assert results["rest"].pen > 0.05
