@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> None:
         write_glb(glb, ch.skeleton, ch)
         for path in [gltfs[-1], glb]:
             c = read_gltf_character(path)
-            times = time_call(lambda: read_gltf_character(path), args.repeats)
+            times = time_call(lambda p=path: read_gltf_character(p), args.repeats)
             rows.append({"file": str(path if path != glb else "generated:slim_tall.glb"), "kind": path.suffix[1:],
                          "vertices": c.num_vertices, "joints": c.skeleton.num_joints, "bytes": file_bytes(path),
                          "best_s": min(times), "median_s": statistics.median(times)})

@@ -137,7 +137,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         target_file = out / f"walk_on_average{suffix}"
         report = retarget_files(clip, character, target_file, RetargetOptions(), out / f"walk_on_average{suffix}.json")
         rows.append((str(target_file), report["frames"], report["fps"], report["wall_time_s"]))
-    print(f"demo: CMU walk (embedded) onto an MPFB2 character (embedded), copy initialisation")
+    print("demo: CMU walk (embedded) onto an MPFB2 character (embedded), copy initialisation")
     print(f"{'output':60s} {'frames':>6s} {'fps':>5s} {'time_s':>7s}")
     for path, frames, fps, wall in rows:
         print(f"{path:60s} {frames:6d} {fps:5g} {wall:7.2f}")

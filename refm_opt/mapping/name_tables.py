@@ -29,9 +29,9 @@ def _expand(table: dict[str, list[str]]) -> dict[str, list[str]]:
             out[canon] = names
             continue
         for side in SIDES:
-            l = side[0].lower()
+            letter = side[0].lower()
             out[canon.replace("{s}", side)] = [
-                n.replace("{s}", side).replace("{l}", l).replace("{L}", l.upper()) for n in names
+                n.replace("{s}", side).replace("{l}", letter).replace("{L}", letter.upper()) for n in names
             ]
     return out
 

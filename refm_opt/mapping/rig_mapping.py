@@ -119,7 +119,7 @@ def _fill_end_joints(skeleton: Skeleton, to_rig: np.ndarray) -> None:
     topo = topology()
     used = set(int(j) for j in to_rig if j >= 0)
     scale = max(float(np.linalg.norm(skeleton.offsets, axis=1).max()), 1e-9)
-    for c, name in enumerate(topo.names):
+    for c in range(len(topo)):
         if to_rig[c] >= 0 or topo.children[c]:
             continue
         parent_rig = to_rig[topo.parents[c]]
