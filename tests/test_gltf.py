@@ -119,3 +119,18 @@ def test_reads_shared_quaternius_characters(shared_data):
         assert 8000 < ch.num_vertices < 10000
         assert 1.6 < ch.vertices[:, 1].max() < 1.9  # metres, Y up
         np.testing.assert_allclose(ch.skin_weights.sum(axis=1), 1.0, atol=1e-6)
+
+
+def test_channel_interpolation_modes():
+    from refm_opt.io.gltf_read import _sample_channel
+
+    times = np.array([0.0, 1.0])
+    vals = np.array([[0.0, 0.0, 0.0], [2.0, 4.0, 6.0]])
+    at = np.array([0.0, 0.5, 1.0])
+    np.testing.assert_allclose(_sample_channel(times, vals, "LINEAR", at, False)[1], [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(_sample_channel(times, vals, "STEP", at, False)[1], [0.0, 0.0, 0.0])
+    cubic = np.stack([np.zeros((2, 3)), vals, np.zeros((2, 3))], axis=1).reshape(6, 3)  # in-tangent, value, out-tangent
+    np.testing.assert_allclose(_sample_channel(times, cubic, "CUBICSPLINE", at, False), [[0, 0, 0], [1, 2, 3], [2, 4, 6]])
+    m = vals[1] - vals[0]  # tangents equal to the chord's slope: the Hermite curve is the straight line
+    line = np.array([m, vals[0], m, m, vals[1], m])
+    np.testing.assert_allclose(_sample_channel(times, line, "CUBICSPLINE", np.array([0.25]), False), [[0.5, 1.0, 1.5]])
