@@ -153,24 +153,17 @@ class PenetrationMetric:
         return (sum(s.query.size for s in self.groups.values()),
                 sum(int(s.strict_query.sum()) for s in self.groups.values()))
 
-    def _frame(self, verts: np.ndarray, normals: np.ndarray, flags: np.ndarray | None,
-               warm: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
-        """Penetrating counts (standard, strict) of one posed frame (V, 3), and the nearest reference vertices.
+    def _frame(self, verts: np.ndarray, normals: np.ndarray, flags: np.ndarray | None) -> tuple[int, int]:
+        """Penetrating counts (standard, strict) of one posed frame (V, 3).
 
-        All groups' query points are searched together, one part at a time; a part is searched only
-        for the points it may serve and whose distance to its bounding box can still beat their best.
-        ``warm`` (the previous frame's nearest vertices) gives every point a tight first bound: the
-        distance to that same vertex now, an upper bound on the true nearest distance.
+        All groups' query points are searched together, one part at a time (nearest parts first);
+        a part is searched only for the points it may serve and whose distance to its bounding
+        box can still beat their best.
         """
         q = verts[self._query]
         N = q.shape[0]
         best, best_s = np.full(N, np.inf), np.full(N, np.inf)
         near, near_s = np.zeros(N, np.int64), np.full(N, -1, np.int64)
-        if warm is not None:
-            near, near_s = warm[0].copy(), warm[1].copy()
-            best = np.linalg.norm(verts[near] - q, axis=1)
-            ok = near_s >= 0
-            best_s[ok] = np.linalg.norm(verts[near_s[ok]] - q[ok], axis=1)
         parts = self._part_order
         lo = np.stack([verts[self.part_index[k]].min(axis=0) for k in parts])[:, None]  # (P, 1, 3)
         hi = np.stack([verts[self.part_index[k]].max(axis=0) for k in parts])[:, None]
@@ -183,29 +176,22 @@ class PenetrationMetric:
             if p not in trees:
                 trees[p] = cKDTree(verts[self.part_index[k]], balanced_tree=False, compact_nodes=False)
             serves_s = self._serves_strict[k][cand]
-            bound = np.where(serves_s, best_s[cand], best[cand]) if bounded else np.full(cand.size, np.inf)
-            order = np.argsort(bound, kind="stable")
-            # Points in chunks of similar bounds: each query call takes one (scalar) distance bound.
-            for chunk in np.array_split(order, max(1, order.size // 1024)):
-                sub = cand[chunk]
-                d, i = trees[p].query(q[sub], distance_upper_bound=float(bound[chunk].max()))
-                hit = np.isfinite(d)
-                sub, d, gi, s_ok = sub[hit], d[hit], self.part_index[k][i[hit]], serves_s[chunk][hit]
-                upd = d < best[sub]
-                best[sub[upd]], near[sub[upd]] = d[upd], gi[upd]
-                upd = s_ok & (d < best_s[sub])
-                best_s[sub[upd]], near_s[sub[upd]] = d[upd], gi[upd]
+            ub = float(np.where(serves_s, best_s[cand], best[cand]).max()) if bounded else np.inf
+            d, i = trees[p].query(q[cand], distance_upper_bound=ub)
+            hit = np.isfinite(d)
+            cand, d, gi, serves_s = cand[hit], d[hit], self.part_index[k][i[hit]], serves_s[hit]
+            upd = d < best[cand]
+            best[cand[upd]], near[cand[upd]] = d[upd], gi[upd]
+            upd = serves_s & (d < best_s[cand])
+            best_s[cand[upd]], near_s[cand[upd]] = d[upd], gi[upd]
 
-        if warm is None:
-            # Pass 1: each point searches the part nearest to it that serves both variants (tight first bounds).
-            strict_gap2 = np.where(self._serves_strict_table, gap2, np.inf)
-            first = np.argmin(strict_gap2, axis=0)
-            for p in range(len(parts)):
-                cand = np.flatnonzero(first == p)
-                if cand.size:
-                    search(p, cand, bounded=False)
-        else:
-            first = np.full(N, -1)
+        # Pass 1: each point searches the part nearest to it that serves both variants (tight first bounds).
+        strict_gap2 = np.where(self._serves_strict_table, gap2, np.inf)
+        first = np.argmin(strict_gap2, axis=0)
+        for p in range(len(parts)):
+            cand = np.flatnonzero(first == p)
+            if cand.size:
+                search(p, cand, bounded=False)
         # Pass 2: every other part, for the points whose box distance can still beat their best.
         for p in range(len(parts)):
             bound = np.where(self._serves_strict[parts[p]], best_s, best)
@@ -218,7 +204,7 @@ class PenetrationMetric:
         pen_s &= self._strict_query & ~self._borders[self._group_of, safe]
         if flags is not None:
             flags[self._query[pen]] = True
-        return (int(pen.sum()), int(pen_s.sum())), (near, near_s)
+        return int(pen.sum()), int(pen_s.sum())
 
     def evaluate_world(self, positions: np.ndarray, world_rotations: np.ndarray, keep_flags: bool = False) -> PenResult:
         """Pen of posed joints (T, J, 3) and (T, J, 4); ``keep_flags`` keeps (T, V) penetrating flags.
@@ -250,12 +236,11 @@ class PenetrationMetric:
         counts = np.zeros((T, 2), np.int64)
         flags = np.zeros((T, self.character.num_vertices), bool) if keep_flags else None
         chunk = 16  # skin a few frames at a time: bounded memory for long clips
-        warm = None
         for a in range(0, T, chunk):
             verts, normals = skin_with_normals(self.character, positions[a:a + chunk], world_rotations[a:a + chunk],
                                                self.rest_normals)
             for k in range(verts.shape[0]):
-                counts[a + k], warm = self._frame(verts[k], normals[k], None if flags is None else flags[a + k], warm)
+                counts[a + k] = self._frame(verts[k], normals[k], None if flags is None else flags[a + k])
         return counts, flags
 
     def evaluate(self, motion: Motion, keep_flags: bool = False) -> PenResult:
@@ -267,7 +252,7 @@ class PenetrationMetric:
         """(Pen, strict Pen) of the character's rest pose."""
         if self._rest_result is None:
             nq, nq_s = self.num_query
-            (c, cs), _ = self._frame(self.character.vertices, self.rest_normals, None)
+            c, cs = self._frame(self.character.vertices, self.rest_normals, None)
             self._rest_result = (c / max(nq, 1), cs / max(nq_s, 1))
         return self._rest_result
 
