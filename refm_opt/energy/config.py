@@ -1,0 +1,47 @@
+"""Energy configuration: the report's weights as defaults, loadable from TOML."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from refm_opt.errors import InputError
+
+
+@dataclass(frozen=True)
+class EnergyConfig:
+    """Weights of ``E = w_sem E_sem + w_init E_init + w_pen E_pen + w_smo E_smo + w_curv E_curv``.
+
+    ``dt`` is the time step of ``E_curv``'s acceleration (the report: 1/60 s);
+    ``eps`` (m^2/s^4) keeps the acceleration norm differentiable at zero. A
+    weight of 0 switches a term off. ``sem`` stays 0 until a semantic
+    encoder exists (issue 6); reports say so.
+    """
+
+    sem: float = 0.0
+    init: float = 0.1
+    pen: float = 2.0
+    smo: float = 0.1
+    curv: float = 0.1
+    dt: float = 1.0 / 60.0
+    eps: float = 1e-8
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "EnergyConfig":
+        """Read ``[energy]`` (or top-level keys) of a TOML file; unknown keys are errors naming the file."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise InputError(f"cannot read config ({exc.strerror})", path) from None
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"malformed TOML ({exc})", path) from None
+        data = data.get("energy", data)
+        known = {f.name for f in fields(cls)}
+        for key, value in data.items():
+            if key not in known:
+                raise InputError(f"unknown energy key {key!r}; known: {sorted(known)}", path, f"key {key!r}")
+            if not isinstance(value, (int, float)) or value < 0:
+                raise InputError(f"{key} must be a non-negative number, got {value!r}", path, f"key {key!r}")
+        return cls(**{k: float(v) for k, v in data.items()})
