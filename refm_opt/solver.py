@@ -1,0 +1,161 @@
+"""Projected descent with an energy-monitored line search (the report's "direct optimisation").
+
+Up to K steps; each takes a direction from a *direction provider* (the
+projected negative energy gradient here, a learned field later), projects
+it on each quaternion's tangent space and onto the editable joints,
+normalises it over the clip, tries the step sizes A = {0, 0.02, 0.05, 0.1}
+and keeps the candidate of lowest energy; it stops when 0 wins. The
+candidate after a step is ``Pi(m) = M * quatnorm(m) + (1 - M) * m0``, so
+energies never increase and non-editable joints stay bit-identical to the
+initialisation.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from refm_opt import quaternion as quat
+from refm_opt.canonical import LIMB_JOINTS
+from refm_opt.energy.energy import TERM_NAMES, build_energy
+from refm_opt.energy.terms import clip_matrix, kappa_numpy
+from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.skeleton import Motion, Skeleton
+
+log = logging.getLogger(__name__)
+SPINE_JOINTS = ("Spine", "Spine1", "Spine2", "Neck")
+MASKS = ("core22_limbs", "limbs_spine", "all")
+
+
+def editable_joints(skeleton: Skeleton, mapping: RigMapping, mask: str = "core22_limbs") -> tuple[int, ...]:
+    """Rig joint indices the solver may change: ``core22_limbs`` (arm and leg chains), ``limbs_spine``, ``all``."""
+    if mask == "all":
+        return tuple(j for j in range(skeleton.num_joints) if not skeleton.is_end[j])
+    names = LIMB_JOINTS + (SPINE_JOINTS if mask == "limbs_spine" else ())
+    if mask not in MASKS:
+        raise ValueError(f"unknown mask {mask!r}; known: {MASKS}")
+    return tuple(sorted(mapping.rig_index(n) for n in names if mapping.rig_index(n) >= 0))
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """The report's solver settings."""
+
+    steps: int = 4
+    step_sizes: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1)
+    mask: str = "core22_limbs"
+
+
+class EnergyProblem:
+    """The energy of motions on one skeleton around an initial motion ``m0`` (CasADi Function built once).
+
+    Parameters
+    ----------
+    skeleton, mapping : the target rig.
+    initial : Motion ``m0`` (T frames).
+    weights : (init, smo, curv) weights.
+    mask : editable joint set (see ``editable_joints``).
+    """
+
+    def __init__(self, skeleton: Skeleton, mapping: RigMapping, initial: Motion,
+                 weights: tuple[float, float, float] = (0.1, 0.1, 0.1), mask: str = "core22_limbs",
+                 dt: float = 1.0 / 60.0, eps: float = 1e-8):
+        self.skeleton = skeleton
+        self.initial = initial
+        self.editable = editable_joints(skeleton, mapping, mask)
+        self.curv_joints = tuple(int(j) for j in mapping.to_rig if j >= 0)
+        self.weights = np.asarray(weights, float)
+        self.mask = np.zeros(skeleton.num_joints, bool)
+        self.mask[list(self.editable)] = True
+        # Sign continuity on the editable joints only: the others stay bit-identical to m0.
+        self.rot0 = np.array(initial.rotations)
+        self.rot0[:, self.mask] = quat.sign_continuity(self.rot0[:, self.mask], axis=0)
+        self.function = build_energy(skeleton, initial.num_frames, self.editable, self.curv_joints, dt, eps)
+        self.kappa0 = kappa_numpy(skeleton, self.rot0, initial.root_translation, self.curv_joints, dt, eps)
+        self._R = initial.root_translation.T
+        self._Q0 = clip_matrix(self.rot0)
+
+    def evaluate(self, rotations: np.ndarray) -> tuple[float, dict, np.ndarray]:
+        """Total energy, terms, and gradient (T, J, 4) at rotations (T, J, 4) (sign-aligned to ``m0``)."""
+        out = self.function(clip_matrix(rotations), self._R, self._Q0, self.kappa0, self.weights)
+        terms = dict(zip(TERM_NAMES, (float(out[1]), float(out[2]), float(out[3]))))
+        T, J = rotations.shape[:2]
+        grad = np.array(out[5]).T.reshape(T, J, 4)
+        return float(out[0]), terms, grad
+
+    def project(self, rotations: np.ndarray) -> np.ndarray:
+        """``Pi``: unit quaternions on editable joints, ``m0`` elsewhere (bit for bit)."""
+        out = self.rot0.copy()
+        out[:, self.mask] = quat.normalize(rotations[:, self.mask])
+        return out
+
+
+class DirectionProvider(Protocol):
+    """Gives a descent direction (T, J, 4) at the current rotations; the solver projects and normalises it."""
+
+    def __call__(self, problem: EnergyProblem, rotations: np.ndarray, gradient: np.ndarray) -> np.ndarray: ...
+
+
+def gradient_direction(problem: EnergyProblem, rotations: np.ndarray, gradient: np.ndarray) -> np.ndarray:
+    """The reference provider: the negative energy gradient."""
+    return -gradient
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """Outcome of ``solve``: the motion and how it got there."""
+
+    motion: Motion
+    energy_history: list[float]
+    term_history: list[dict]
+    step_sizes: list[float]
+    stop_reason: str
+    timings_s: dict = field(default_factory=dict)
+
+    @property
+    def steps_accepted(self) -> int:
+        return len(self.step_sizes)
+
+
+def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_direction,
+          config: SolverConfig = SolverConfig()) -> SolveResult:
+    """Refine ``problem.initial`` by projected descent with line search (see module notes)."""
+    t0 = time.perf_counter()
+    rot = problem.project(problem.rot0)
+    energy, terms, grad = problem.evaluate(rot)
+    energies, term_hist, accepted = [energy], [terms], []
+    reason = "max_steps"
+    n_evals = 1
+    for _ in range(config.steps):
+        d = provider(problem, rot, grad)
+        d = quat.tangent_project(d, rot)
+        d[:, ~problem.mask] = 0.0
+        norm = float(np.linalg.norm(d))
+        if norm < 1e-12:
+            reason = "zero_direction"
+            break
+        d /= norm
+        best = (energy, terms, grad, rot, 0.0)
+        for a in config.step_sizes:
+            if a == 0.0:
+                continue
+            cand = problem.project(rot + a * d)
+            e, t, g = problem.evaluate(cand)
+            n_evals += 1
+            if e < best[0]:
+                best = (e, t, g, cand, a)
+        if best[4] == 0.0:
+            reason = "no_improvement"
+            break
+        energy, terms, grad, rot, a = best
+        energies.append(energy)
+        term_hist.append(terms)
+        accepted.append(a)
+    m0 = problem.initial
+    motion = Motion(rot, m0.root_translation, m0.fps, m0.joint_translations)
+    return SolveResult(motion, energies, term_hist, accepted, reason,
+                       {"total": time.perf_counter() - t0, "energy_evaluations": n_evals})

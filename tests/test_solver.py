@@ -1,0 +1,63 @@
+"""The projected-descent solver on the energy terms that exist so far (E_init, E_smo, E_curv)."""
+
+import numpy as np
+import pytest
+
+from refm_opt import quaternion as quat
+from refm_opt.pipeline import RetargetOptions, retarget
+from refm_opt.skeleton import Motion
+from refm_opt.solver import EnergyProblem, SolverConfig, editable_joints, solve
+
+
+@pytest.fixture(scope="module")
+def noisy(demo_clip, demo_target):
+    result = retarget(demo_clip, demo_target, RetargetOptions(frames="0:30"))
+    m = result.motion
+    rng = np.random.default_rng(5)
+    rot = quat.normalize(m.rotations + 0.03 * rng.normal(size=m.rotations.shape))  # jitter to smooth away
+    return result.pair.target, Motion(rot, m.root_translation, m.fps)
+
+
+def test_energy_never_increases_and_masked_joints_stay(noisy):
+    rig, motion = noisy
+    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1))
+    res = solve(problem)
+    assert res.steps_accepted >= 1
+    assert all(b <= a for a, b in zip(res.energy_history, res.energy_history[1:]))
+    assert res.energy_history[-1] < res.energy_history[0]
+    np.testing.assert_allclose(np.linalg.norm(res.motion.rotations, axis=-1), 1.0, atol=1e-12)
+    frozen = ~problem.mask
+    assert np.array_equal(res.motion.rotations[:, frozen], motion.rotations[:, frozen])
+    assert set(res.step_sizes) <= {0.02, 0.05, 0.1} and res.stop_reason in ("max_steps", "no_improvement")
+
+
+def test_optimal_motion_takes_zero_steps(noisy):
+    rig, motion = noisy
+    still = Motion(np.repeat(motion.rotations[:1], 10, axis=0), np.repeat(motion.root_translation[:1], 10, axis=0),
+                   motion.fps)
+    res = solve(EnergyProblem(rig.skeleton, rig.mapping, still))
+    assert res.steps_accepted == 0 and res.stop_reason in ("zero_direction", "no_improvement")
+
+
+def test_masks(noisy):
+    rig, _ = noisy
+    limbs = editable_joints(rig.skeleton, rig.mapping, "core22_limbs")
+    spine = editable_joints(rig.skeleton, rig.mapping, "limbs_spine")
+    everything = editable_joints(rig.skeleton, rig.mapping, "all")
+    assert len(limbs) == 16 and set(limbs) < set(spine) < set(everything)
+    with pytest.raises(ValueError):
+        editable_joints(rig.skeleton, rig.mapping, "arms")
+
+
+def test_custom_direction_provider_runs_through_the_same_loop(noisy):
+    rig, motion = noisy
+    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1))
+    calls = []
+
+    def provider(prob, rot, grad):
+        calls.append(1)
+        return -2.0 * grad  # any positive multiple: the solver normalises
+
+    res = solve(problem, provider, SolverConfig(steps=2))
+    assert calls and res.steps_accepted <= 2
+    assert res.energy_history[-1] <= res.energy_history[0]
