@@ -1,0 +1,54 @@
+"""E_pen (vertex formulation) in CasADi against its NumPy twin and central differences."""
+
+import numpy as np
+import pytest
+
+from refm_opt import quaternion as quat
+from refm_opt.energy.penetration_term import PenetrationTerm
+from refm_opt.energy.terms import clip_matrix
+from refm_opt.kinematics import forward_kinematics
+from test_metrics import body_with_arm
+
+
+def _poses(sk, m, angles):
+    T = len(angles)
+    rot = np.broadcast_to(sk.rest_rotations, (T, sk.num_joints, 4)).copy()
+    arm = m.rig_index("LeftArm")
+    for t, a in enumerate(angles):
+        rot[t, arm] = quat.multiply(quat.from_axis_angle(np.array([0.0, 0, 1.0]), a), rot[t, arm])
+    return rot, np.tile(sk.offsets[0], (T, 1))
+
+
+@pytest.fixture(scope="module")
+def capsules(demo_target):
+    ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1)
+    return ch, m, PenetrationTerm(ch, m, n_query=60, n_reference=600)
+
+
+def test_value_matches_numpy_and_sees_penetration(capsules):
+    ch, m, term = capsules
+    rot, root = _poses(ch.skeleton, m, [0.0, 0.2, -0.2])
+    pairs = term.correspondences(rot, root)
+    f = term.function(3)
+    value = float(f(clip_matrix(rot), root.T, *term.pair_inputs(pairs))[0])
+    assert value == pytest.approx(term.value_numpy(rot, root, pairs), rel=1e-9)
+    assert value > 0
+    free = PenetrationTerm(*body_with_arm(ch.skeleton, -0.05)[:2], n_query=60, n_reference=600)
+    rot0, root0 = _poses(ch.skeleton, m, [0.0])
+    assert free.value_numpy(rot0, root0) == 0.0
+
+
+def test_gradient_matches_central_differences(capsules):
+    ch, m, term = capsules
+    rot, root = _poses(ch.skeleton, m, [0.0, 0.2, -0.2])
+    pairs = term.correspondences(rot, root)
+    grad = np.array(term.function(3)(clip_matrix(rot), root.T, *term.pair_inputs(pairs))[1])
+    j = m.rig_index("LeftArm")
+    h = 1e-6
+    for t in range(3):
+        for k in range(4):
+            plus, minus = rot.copy(), rot.copy()
+            plus[t, j, k] += h
+            minus[t, j, k] -= h
+            fd = (term.value_numpy(plus, root, pairs) - term.value_numpy(minus, root, pairs)) / (2 * h)
+            assert grad[4 * j + k, t] == pytest.approx(fd, rel=1e-4, abs=1e-9)
