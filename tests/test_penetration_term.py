@@ -6,7 +6,6 @@ import pytest
 from refm_opt import quaternion as quat
 from refm_opt.energy.penetration_term import PenetrationTerm
 from refm_opt.energy.terms import clip_matrix
-from refm_opt.kinematics import forward_kinematics
 from test_metrics import body_with_arm
 
 
