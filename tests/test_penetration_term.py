@@ -51,3 +51,14 @@ def test_gradient_matches_central_differences(capsules):
             minus[t, j, k] -= h
             fd = (term.value_numpy(plus, root, pairs) - term.value_numpy(minus, root, pairs)) / (2 * h)
             assert grad[4 * j + k, t] == pytest.approx(fd, rel=1e-4, abs=1e-9)
+
+
+def test_fast_value_and_gradient_match_the_symbolic_function(capsules):
+    ch, m, term = capsules
+    rot, root = _poses(ch.skeleton, m, [0.0, 0.2, -0.2])
+    value, grad, pairs = term.value_and_gradient(rot, root)
+    sym_value, sym_grad = term.function(3)(clip_matrix(rot), root.T, *term.pair_inputs(pairs))
+    assert value == pytest.approx(float(sym_value), rel=1e-9)
+    np.testing.assert_allclose(grad, np.array(sym_grad).T.reshape(grad.shape), rtol=1e-6, atol=1e-12)
+    # Pairs may differ from the KD-tree's only between equidistant vertices: same value.
+    assert term.value_numpy(rot, root, term.correspondences(rot, root)) == pytest.approx(value, rel=1e-9)

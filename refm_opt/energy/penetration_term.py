@@ -2,10 +2,10 @@
 their nearest other-body vertex.
 
 Set-up (once per character): ``query`` = up to ``n_query`` vertices sampled
-(seeded) from the limbs and the head, away from the limb roots; ``reference``
-= up to ``n_reference`` vertices sampled from the rest of the body, per
-query group (the group's own vertices and its junction part excluded, as
-in the strict metric).
+(seeded) from the limbs and the head, away from the limb roots; a pool of
+``n_reference`` vertices sampled from the whole body, of which each query
+group uses those outside the group and its junction part (as in the strict
+metric).
 
 Per frame and query vertex ``q`` with nearest reference vertex ``r`` (posed
 by LBS, outward normal ``n_r``): depth ``d = (r - q) . n_r`` and
@@ -61,6 +61,36 @@ def _in_group(names: np.ndarray, group: str) -> np.ndarray:
     return np.array([n.startswith(side) and n[len(side):].startswith(("UpLeg", "Leg", "Foot", "Toe")) for n in names])
 
 
+def _joint_transforms(sk, q, root):
+    """(J, 12) SX: rest-to-posed transform of each joint, R column-major then t."""
+    J = sk.num_joints
+    rest_pos, rest_rot = sk.rest_world
+    pos, rot = [root], [q[0:4]]
+    for j in range(1, J):
+        p = int(sk.parents[j])
+        rot.append(qmul(rot[p], q[4 * j:4 * j + 4]))
+        pos.append(pos[p] + qrotate(rot[p], ca.DM(sk.offsets[j])))
+    cols = []
+    for j in range(J):
+        conj = ca.DM([rest_rot[j, 0], -rest_rot[j, 1], -rest_rot[j, 2], -rest_rot[j, 3]])
+        d = qmul(rot[j], conj)
+        R = ca.horzcat(*[qrotate(d, ca.DM(e)) for e in np.eye(3)])
+        t = pos[j] - ca.mtimes(R, ca.DM(rest_pos[j]))
+        cols.append(ca.vertcat(ca.reshape(R, 9, 1), t))
+    return ca.horzcat(*cols).T
+
+
+def _apply_columns(B: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``R @ v`` for blended transforms B (..., 12) (R column-major in B[..., :9]) and vectors v (..., 3)."""
+    return B[..., 0:3] * v[..., 0:1] + B[..., 3:6] * v[..., 1:2] + B[..., 6:9] * v[..., 2:3]
+
+
+def clip_matrix_local(rotations: np.ndarray) -> np.ndarray:
+    """(T, J, 4) -> (4J, T)."""
+    T, J, _ = rotations.shape
+    return rotations.reshape(T, 4 * J).T
+
+
 class PenetrationTerm:
     """E_pen of one character (see module notes): samples, CasADi function, NumPy twin."""
 
@@ -76,6 +106,10 @@ class PenetrationTerm:
         used[character.faces.ravel()] = True
         self.height = float(np.ptp(rest[:, 1]))
         queries, groups, refs = [], [], []
+        # One reference pool for all groups, so few vertices need skinning.
+        pool = rng.choice(np.flatnonzero(used), size=min(n_reference, int(used.sum())), replace=False)
+        pool_mask = np.zeros(character.num_vertices, bool)
+        pool_mask[pool] = True
         group_list = [g for g in _GROUPS if all(mapping.rig_index(n) >= 0 for n in _GROUPS[g][:1])]
         per_group = max(1, n_query // len(group_list))
         for g in group_list:
@@ -89,8 +123,7 @@ class PenetrationTerm:
                 continue
             queries.append(rng.choice(cand, size=min(per_group, cand.size), replace=False))
             groups.append(np.full(queries[-1].size, len(refs)))
-            ref = np.flatnonzero(used & ~member & (names != _JUNCTION[g]))
-            refs.append(rng.choice(ref, size=min(n_reference, ref.size), replace=False))
+            refs.append(np.flatnonzero(pool_mask & ~member & (names != _JUNCTION[g])))
         self.query = np.concatenate(queries)
         self.query_group = np.concatenate(groups)
         self.references = refs  # per group index
@@ -99,7 +132,10 @@ class PenetrationTerm:
         W = skin_weight_matrix(character)
         self.weights = np.asarray(W[self.all_ids].todense() if hasattr(W, "todense") else W[self.all_ids])
         self._slot = {int(v): k for k, v in enumerate(self.all_ids)}
+        self._query_slot = np.array([self._slot[int(v)] for v in self.query])
+        self._ref_slots = [np.array([self._slot[int(v)] for v in ref]) for ref in self.references]
         self._function = None
+        self._fka = None
 
     def correspondences(self, rotations: np.ndarray, root: np.ndarray) -> np.ndarray:
         """Nearest reference vertex id (T, Q) of every query sample, posed by (T, J, 4) rotations and (T, 3) root."""
@@ -128,6 +164,84 @@ class PenetrationTerm:
         depth = np.einsum("tqd,tqd->tq", r - q, n)
         return float(np.mean(np.maximum(depth, 0.0) ** 2) / self.height**2)
 
+    def _mapped(self, T: int) -> tuple[ca.Function, ca.Function]:
+        """The transform function and its reverse mode, mapped over T frames (built once per T)."""
+        cache = self.__dict__.setdefault("_mapped_cache", {})
+        if T not in cache:
+            f = self.transforms_function()
+            cache[T] = (f.map(T), f.reverse(1).map(T))
+        return cache[T]
+
+    def transforms_function(self) -> ca.Function:
+        """``fkA(q[4J], root[3]) -> A[J, 12]``: each joint's rest-to-posed transform (R column-major, then t)."""
+        if getattr(self, "_fka", None) is None:
+            sk = self.character.skeleton
+            J = sk.num_joints
+            q, root = ca.SX.sym("q", 4 * J), ca.SX.sym("root", 3)
+            self._fka = ca.Function("fkA", [q, root], [_joint_transforms(sk, q, root)], ["q", "root"], ["A"])
+        return self._fka
+
+    def value_and_gradient(self, rotations: np.ndarray, root: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """E_pen, dE_pen/drotations (T, J, 4) and the pairs (T, Q) at (T, J, 4) rotations and (T, 3) root.
+
+        Correspondences are refreshed for these rotations; the gradient holds them fixed. Value and
+        gradient with respect to the joint transforms are computed in NumPy, then pulled back to the
+        rotations through a reverse-mode CasADi function of forward kinematics.
+        """
+        T, J = rotations.shape[:2]
+        fka, rev = self._mapped(T)
+        Q, R = clip_matrix_local(rotations), root.T
+        A = np.array(fka(Q, R)).reshape(J, T, 12).transpose(1, 0, 2)  # mapped output is (J, 12 T) -> (T, J, 12)
+        W = self.weights  # (S, J) for the sampled vertices (self.all_ids)
+        # Blended transforms of the samples (T, S, 12), one GEMM; R column-major, so R v = sum_b R[:, b] v_b.
+        B = (W @ A.transpose(1, 0, 2).reshape(J, T * 12)).reshape(-1, T, 12).transpose(1, 0, 2)
+        vs = self.character.vertices[self.all_ids]
+        posed = _apply_columns(B, vs) + B[..., 9:]
+        qslot = self._query_slot
+        pairs = np.empty((T, self.query.size), np.int64)
+        pslot = np.empty((T, self.query.size), np.int64)
+        for g, rs in enumerate(self._ref_slots):
+            qs = np.flatnonzero(self.query_group == g)
+            qp = posed[:, qslot[qs]]  # (T, q, 3)
+            rp = posed[:, rs]  # (T, r, 3)
+            d2 = np.einsum("trd,trd->tr", rp, rp)[:, None, :] - 2.0 * (qp @ rp.transpose(0, 2, 1))
+            k = np.argmin(d2, axis=2)  # |q|^2 is the same for every candidate
+            pslot[:, qs] = rs[k]
+            pairs[:, qs] = self.all_ids[rs[k]]
+        ti = np.arange(T)[:, None]
+        pq = posed[:, qslot]
+        pr = posed[ti, pslot]
+        nrest = self.rest_normals[self.all_ids][pslot]  # (T, Q, 3)
+        n = _apply_columns(B[ti, pslot], nrest)
+        nlen = np.linalg.norm(n, axis=-1, keepdims=True)
+        nh = n / np.maximum(nlen, 1e-12)
+        diff = pr - pq
+        depth = np.einsum("tqd,tqd->tq", diff, nh)
+        scale = 1.0 / (T * self.query.size * self.height**2)
+        active = np.maximum(depth, 0.0)
+        value = float(np.sum(active**2) * scale)
+        gd = 2.0 * active * scale  # dE/ddepth (T, Q)
+        g_pr = gd[..., None] * nh  # dE/dpr
+        g_pq = -g_pr
+        g_n = gd[..., None] * (diff - depth[..., None] * nh) / np.maximum(nlen, 1e-12)
+        # Back to the blended transforms of each sample: p = R v + t, n = R n_rest.
+        S = B.shape[1]
+        gB = np.zeros((T * S, 12))  # (T S, 12) in the [R column-major, t] layout
+
+        def add(slots, g_p, v, g_nv=None, nv=None):
+            # d/dR[:, b] of g . (R v) is g v_b: column blocks of the column-major layout.
+            gR = np.concatenate([g_p * v[..., b:b + 1] for b in range(3)], axis=-1)
+            if g_nv is not None:
+                gR += np.concatenate([g_nv * nv[..., b:b + 1] for b in range(3)], axis=-1)
+            rows = (np.arange(T)[:, None] * S + slots).ravel()
+            np.add.at(gB, rows, np.concatenate((gR.reshape(-1, 9), g_p.reshape(-1, 3)), axis=1))
+        add(np.broadcast_to(qslot, (T, qslot.size)), g_pq, np.broadcast_to(vs[qslot], pq.shape))
+        add(pslot, g_pr, vs[pslot], g_n, nrest)
+        gA = (W.T @ gB.reshape(T, S, 12).transpose(1, 0, 2).reshape(S, T * 12)).reshape(J, T, 12).transpose(1, 0, 2)
+        adj = rev(Q, R, np.zeros((J, 12 * T)), gA.transpose(1, 0, 2).reshape(J, 12 * T))
+        grad = np.array(adj[0]).T.reshape(T, J, 4)
+        return value, grad, pairs
+
     def function(self, T: int) -> ca.Function:
         """``E_pen(Q (4J, T), R (3, T), Wr (Q, J*T), vr (3Q, T), nr (3Q, T)) -> value`` with the pairs as inputs.
 
@@ -144,20 +258,7 @@ class PenetrationTerm:
         wr = ca.SX.sym("wr", Qn, J)
         vr = ca.SX.sym("vr", 3 * Qn)
         nr = ca.SX.sym("nr", 3 * Qn)
-        # FK: world rotation and position of every joint, then each joint's rest->posed transform.
-        pos, rot = [root], [q[0:4]]
-        for j in range(1, J):
-            p = int(sk.parents[j])
-            rot.append(qmul(rot[p], q[4 * j:4 * j + 4]))
-            pos.append(pos[p] + qrotate(rot[p], ca.DM(sk.offsets[j])))
-        cols = []
-        for j in range(J):
-            conj = ca.DM([rest_rot[j, 0], -rest_rot[j, 1], -rest_rot[j, 2], -rest_rot[j, 3]])
-            d = qmul(rot[j], conj)
-            R = ca.horzcat(*[qrotate(d, ca.DM(e)) for e in np.eye(3)])  # 3x3
-            t = pos[j] - ca.mtimes(R, ca.DM(rest_pos[j]))
-            cols.append(ca.vertcat(ca.reshape(R, 9, 1), t))
-        A = ca.horzcat(*cols).T  # (J, 12): columns of R (column-major) then t
+        A = _joint_transforms(sk, q, root)  # (J, 12)
         wq = ca.DM(self.weights[[self._slot[int(v)] for v in self.query]])
         vq = self.character.vertices[self.query]
         Bq, Br = ca.mtimes(wq, A), ca.mtimes(wr, A)  # (Q, 12)
