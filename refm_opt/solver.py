@@ -59,11 +59,12 @@ class EnergyProblem:
     initial : Motion ``m0`` (T frames).
     weights : (init, smo, curv) weights.
     mask : editable joint set (see ``editable_joints``).
+    pen_term : ``energy.penetration_term.PenetrationTerm`` of the target (optional), weighted by ``pen_weight``.
     """
 
     def __init__(self, skeleton: Skeleton, mapping: RigMapping, initial: Motion,
                  weights: tuple[float, float, float] = (0.1, 0.1, 0.1), mask: str = "core22_limbs",
-                 dt: float = 1.0 / 60.0, eps: float = 1e-8):
+                 dt: float = 1.0 / 60.0, eps: float = 1e-8, pen_term=None, pen_weight: float = 0.0):
         self.skeleton = skeleton
         self.initial = initial
         self.editable = editable_joints(skeleton, mapping, mask)
@@ -77,6 +78,8 @@ class EnergyProblem:
         self.function = build_energy(skeleton, initial.num_frames, self.editable, self.curv_joints, dt, eps)
         self.kappa0 = kappa_numpy(skeleton, self.rot0, initial.root_translation, self.curv_joints, dt, eps)
         self._R = initial.root_translation.T
+        self.pen_term = pen_term if pen_weight > 0 else None
+        self.pen_weight = pen_weight
         self._Q0 = clip_matrix(self.rot0)
 
     def evaluate(self, rotations: np.ndarray) -> tuple[float, dict, np.ndarray]:
@@ -85,7 +88,13 @@ class EnergyProblem:
         terms = dict(zip(TERM_NAMES, (float(out[1]), float(out[2]), float(out[3]))))
         T, J = rotations.shape[:2]
         grad = np.array(out[5]).T.reshape(T, J, 4)
-        return float(out[0]), terms, grad
+        total = float(out[0])
+        if self.pen_term is not None:
+            pen, pen_grad, _ = self.pen_term.value_and_gradient(rotations, self.initial.root_translation)
+            terms["pen"] = pen
+            total += self.pen_weight * pen
+            grad = grad + self.pen_weight * pen_grad
+        return total, terms, grad
 
     def project(self, rotations: np.ndarray) -> np.ndarray:
         """``Pi``: unit quaternions on editable joints, ``m0`` elsewhere (bit for bit)."""
@@ -134,11 +143,11 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
         d = provider(problem, rot, grad)
         d = quat.tangent_project(d, rot)
         d[:, ~problem.mask] = 0.0
-        norm = float(np.linalg.norm(d))
-        if norm < 1e-12:
+        rms = float(np.sqrt(np.mean(np.sum(d[:, problem.mask] ** 2, axis=-1))))
+        if rms < 1e-12:
             reason = "zero_direction"
             break
-        d /= norm
+        d /= rms
         best = (energy, terms, grad, rot, 0.0)
         for a in config.step_sizes:
             if a == 0.0:

@@ -61,3 +61,18 @@ def test_custom_direction_provider_runs_through_the_same_loop(noisy):
     res = solve(problem, provider, SolverConfig(steps=2))
     assert calls and res.steps_accepted <= 2
     assert res.energy_history[-1] <= res.energy_history[0]
+
+
+def test_penetration_term_drives_the_solver(demo_target):
+    from refm_opt.energy.penetration_term import PenetrationTerm
+    from test_metrics import body_with_arm
+
+    ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1)
+    sk = ch.skeleton
+    T = 5
+    motion = Motion(np.broadcast_to(sk.rest_rotations, (T, sk.num_joints, 4)), np.tile(sk.offsets[0], (T, 1)), 60.0)
+    term = PenetrationTerm(ch, m, n_query=60, n_reference=600)
+    problem = EnergyProblem(sk, m, motion, weights=(0.1, 0.1, 0.0), pen_term=term, pen_weight=20.0)
+    res = solve(problem)
+    assert res.steps_accepted >= 1
+    assert res.term_history[-1]["pen"] < res.term_history[0]["pen"]

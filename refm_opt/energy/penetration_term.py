@@ -9,8 +9,8 @@ metric).
 
 Per frame and query vertex ``q`` with nearest reference vertex ``r`` (posed
 by LBS, outward normal ``n_r``): depth ``d = (r - q) . n_r`` and
-``E_pen = mean_{t, q} max(0, d)^2 / h^2`` with ``h`` the character height
-(unit free). Correspondences are found numerically for the motion being
+``E_pen = mean_{t, q} max(0, d) / h`` with ``h`` the character height: the
+mean penetration depth as a fraction of the height (unit free). Correspondences are found numerically for the motion being
 evaluated (so every line-search candidate gets an exact value); the
 gradient treats them as fixed (an ICP-style linearisation).
 """
@@ -162,7 +162,7 @@ class PenetrationTerm:
         r = verts[np.arange(T)[:, None], pairs]
         n = normals[np.arange(T)[:, None], pairs]
         depth = np.einsum("tqd,tqd->tq", r - q, n)
-        return float(np.mean(np.maximum(depth, 0.0) ** 2) / self.height**2)
+        return float(np.mean(np.maximum(depth, 0.0)) / self.height)
 
     def _mapped(self, T: int) -> tuple[ca.Function, ca.Function]:
         """The transform function and its reverse mode, mapped over T frames (built once per T)."""
@@ -202,10 +202,12 @@ class PenetrationTerm:
         pslot = np.empty((T, self.query.size), np.int64)
         for g, rs in enumerate(self._ref_slots):
             qs = np.flatnonzero(self.query_group == g)
-            qp = posed[:, qslot[qs]]  # (T, q, 3)
-            rp = posed[:, rs]  # (T, r, 3)
-            d2 = np.einsum("trd,trd->tr", rp, rp)[:, None, :] - 2.0 * (qp @ rp.transpose(0, 2, 1))
-            k = np.argmin(d2, axis=2)  # |q|^2 is the same for every candidate
+            k = np.empty((T, qs.size), np.int64)
+            for a in range(0, T, 64):  # frame chunks: bounded memory on long clips
+                qp = posed[a:a + 64, qslot[qs]]  # (t, q, 3)
+                rp = posed[a:a + 64, rs]  # (t, r, 3)
+                d2 = np.einsum("trd,trd->tr", rp, rp)[:, None, :] - 2.0 * (qp @ rp.transpose(0, 2, 1))
+                k[a:a + 64] = np.argmin(d2, axis=2)  # |q|^2 is the same for every candidate
             pslot[:, qs] = rs[k]
             pairs[:, qs] = self.all_ids[rs[k]]
         ti = np.arange(T)[:, None]
@@ -217,10 +219,9 @@ class PenetrationTerm:
         nh = n / np.maximum(nlen, 1e-12)
         diff = pr - pq
         depth = np.einsum("tqd,tqd->tq", diff, nh)
-        scale = 1.0 / (T * self.query.size * self.height**2)
-        active = np.maximum(depth, 0.0)
-        value = float(np.sum(active**2) * scale)
-        gd = 2.0 * active * scale  # dE/ddepth (T, Q)
+        scale = 1.0 / (T * self.query.size * self.height)
+        value = float(np.sum(np.maximum(depth, 0.0)) * scale)
+        gd = (depth > 0) * scale  # dE/ddepth (T, Q)
         g_pr = gd[..., None] * nh  # dE/dpr
         g_pq = -g_pr
         g_n = gd[..., None] * (diff - depth[..., None] * nh) / np.maximum(nlen, 1e-12)
@@ -270,12 +271,12 @@ class PenetrationTerm:
             pr = ca.mtimes(Rr, vr[3 * k:3 * k + 3]) + Br[k, 9:12].T
             nn = ca.mtimes(Rr, nr[3 * k:3 * k + 3])
             depth = ca.dot(pr - pq, nn) / ca.norm_2(nn)
-            total += ca.fmax(depth, 0) ** 2
+            total += ca.fmax(depth, 0)
         frame = ca.Function("pen_frame", [q, root, wr, vr, nr], [total])
         Qs, Rs = ca.MX.sym("Q", 4 * J, T), ca.MX.sym("R", 3, T)
         Ws, Vs, Ns = ca.MX.sym("Wr", Qn, J * T), ca.MX.sym("vr", 3 * Qn, T), ca.MX.sym("nr", 3 * Qn, T)
         per = frame.map(T)(Qs, Rs, Ws, Vs, Ns)
-        value = ca.sum2(per) / (T * Qn * self.height**2)
+        value = ca.sum2(per) / (T * Qn * self.height)
         f = ca.Function("E_pen", [Qs, Rs, Ws, Vs, Ns], [value, ca.gradient(value, Qs)],
                         ["Q", "R", "Wr", "vr", "nr"], ["E_pen", "grad_Q"])
         self._function = (T, f)
