@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 from refm_opt.errors import InputError
+from refm_opt.io.toml_file import read_toml
 
 
 @dataclass(frozen=True)
@@ -31,12 +31,7 @@ class EnergyConfig:
     def from_toml(cls, path: str | Path) -> "EnergyConfig":
         """Read ``[energy]`` (or top-level keys) of a TOML file; unknown keys are errors naming the file."""
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise InputError(f"cannot read config ({exc.strerror})", path) from None
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"malformed TOML ({exc})", path) from None
+        data = read_toml(path, "config")
         data = data.get("energy", data)
         known = {f.name for f in fields(cls)}
         for key, value in data.items():

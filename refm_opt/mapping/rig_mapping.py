@@ -16,7 +16,6 @@ child when it has a non-zero offset (BVH End Sites, glTF leaf bones).
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import numpy as np
 
 from refm_opt.canonical import REQUIRED, topology
 from refm_opt.errors import InputError
+from refm_opt.io.toml_file import read_toml
 from refm_opt.mapping.name_tables import SCHEMES, normalise_name
 from refm_opt.skeleton import Skeleton
 
@@ -92,12 +92,7 @@ def _match(skeleton: Skeleton, table: dict[str, list[str]]) -> dict[str, int]:
 
 def _read_user_file(path: str | Path, skeleton: Skeleton) -> tuple[str | None, dict[str, int]]:
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"cannot read mapping file ({exc.strerror})", path) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"malformed TOML ({exc})", path) from None
+    data = read_toml(path, "mapping file")
     scheme = data.get("scheme")
     if scheme is not None and scheme not in SCHEMES:
         raise InputError(f"unknown scheme {scheme!r}; known: {sorted(SCHEMES)}", path, "key 'scheme'")
