@@ -28,8 +28,8 @@ Choices:
 
 Speed: per frame one KD-tree per body part, shared by all groups; a group
 searches the part nearest to it first, then only the points whose distance
-to another part's bounding box can still beat their best; frames run on
-two threads.
+to another part's bounding box can still beat their best; the frames of a
+clip are shared by two forked worker processes.
 ``penetration_naive`` is a brute-force reference with the same definition.
 """
 
@@ -37,11 +37,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-from scipy.spatial import cKDTree
-
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+from scipy.spatial import cKDTree
 
 from evaluation.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, BodyRegions, body_regions
 from refm_opt.kinematics import motion_world
