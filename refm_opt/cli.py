@@ -128,19 +128,30 @@ def demo_files() -> tuple[Path, Path]:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from refm_opt.pipeline import RetargetOptions, retarget_files
+    import time
 
-    clip, character = demo_files()
+    from refm_opt.io.atomic import atomic_write_text
+    from refm_opt.io.loaders import load_clip, load_target
+    from refm_opt.pipeline import RetargetOptions, retarget, write_motion
+
+    clip_path, character_path = demo_files()
     out = Path(args.output)
-    rows = []
-    for suffix in (".bvh", ".glb"):
-        target_file = out / f"walk_on_average{suffix}"
-        report = retarget_files(clip, character, target_file, RetargetOptions(), out / f"walk_on_average{suffix}.json")
-        rows.append((str(target_file), report["frames"], report["fps"], report["wall_time_s"]))
-    print("demo: CMU walk (embedded) onto an MPFB2 character (embedded), copy initialisation")
-    print(f"{'output':60s} {'frames':>6s} {'fps':>5s} {'time_s':>7s}")
-    for path, frames, fps, wall in rows:
-        print(f"{path:60s} {frames:6d} {fps:5g} {wall:7.2f}")
+    t0 = time.perf_counter()
+    result = retarget(load_clip(clip_path), load_target(character_path), RetargetOptions(), with_metrics=True)
+    paths = [out / "walk_on_average.bvh", out / "walk_on_average.glb"]
+    for path in paths:
+        write_motion(path, result)
+    report = dict(result.report, outputs=[str(p) for p in paths], wall_time_s=time.perf_counter() - t0)
+    atomic_write_text(out / "walk_on_average.json", json.dumps(report, indent=2))
+    print("demo: CMU 02_01 walk (embedded) onto an MPFB2 character (embedded), copy initialisation")
+    metrics = (report.get("metrics") or {}).get("final")
+    if metrics:
+        print(f"{'method':8s} {'Pen':>7s} {'Pen strict':>10s} {'Curv m/s2':>10s} {'foot skate':>10s} {'time s':>7s}")
+        print(f"{'copy':8s} {metrics['pen']:7.4f} {metrics['pen_strict']:10.4f} {metrics['curv']:10.3f} "
+              f"{metrics['foot_skate']:10.3f} {report['timings_s']['init']:7.3f}")
+        print(f"(rest-pose floor of the character: Pen {metrics['rest_pen']:.4f}, strict {metrics['rest_pen_strict']:.4f})")
+    for path in paths + [out / "walk_on_average.json"]:
+        print(f"wrote {path}")
     print(f"outputs written to {out.resolve()}")
     return 0
 
