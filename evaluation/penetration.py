@@ -43,7 +43,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from scipy.spatial import cKDTree
 
-from evaluation.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, BodyRegions, body_regions
+from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, BodyRegions, body_regions
 from refm_opt.kinematics import motion_world
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character, Motion

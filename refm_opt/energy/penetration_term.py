@@ -1,8 +1,9 @@
 """E_pen, the vertex formulation (STaR / the report): sampled limb vertices behind the normal plane of
 their nearest other-body vertex.
 
-Set-up (once per character): ``query`` = up to ``n_query`` vertices sampled
-(seeded) from the limbs and the head, away from the limb roots; a pool of
+Set-up (once per character, regions from ``refm_opt.body_regions``):
+``query`` = up to ``n_query`` vertices sampled (seeded) from the limbs and
+the head, away from the limb roots; a pool of
 ``n_reference`` vertices sampled from the whole body, of which each query
 group uses those outside the group and its junction part (as in the strict
 metric).
@@ -21,45 +22,12 @@ import casadi as ca
 import numpy as np
 from scipy.spatial import cKDTree
 
-from refm_opt.canonical import topology
+from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, body_regions
 from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character
 from refm_opt.skinning import skin_with_normals, skin_weight_matrix, vertex_normals
 from refm_opt.energy.symbolic import qmul, qrotate
-
-_GROUPS = {"left_arm": ("LeftArm", "LeftForeArm", "LeftHand"), "right_arm": ("RightArm", "RightForeArm", "RightHand"),
-           "left_leg": ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase"),
-           "right_leg": ("RightUpLeg", "RightLeg", "RightFoot", "RightToeBase"), "head": ("Head",)}
-_JUNCTION = {"left_arm": "LeftShoulder", "right_arm": "RightShoulder", "left_leg": "Hips", "right_leg": "Hips",
-             "head": "Neck"}
-
-
-def _vertex_canonical_joint(character: Character, mapping: RigMapping) -> np.ndarray:
-    """Canonical joint name of each vertex's dominant skin joint (nearest mapped ancestor)."""
-    sk = character.skeleton
-    names = topology().names
-    canon = [""] * sk.num_joints
-    for c, j in enumerate(mapping.to_rig):
-        if j >= 0:
-            canon[j] = names[c]
-    for j in range(sk.num_joints):
-        if not canon[j]:
-            p = sk.parents[j]
-            canon[j] = canon[p] if p >= 0 else "Hips"
-    dominant = character.skin_joints[np.arange(character.num_vertices), np.argmax(character.skin_weights, axis=1)]
-    return np.array(canon, dtype=object)[dominant]
-
-
-def _in_group(names: np.ndarray, group: str) -> np.ndarray:
-    side = "Left" if group.startswith("left") else "Right" if group.startswith("right") else ""
-    if group == "head":
-        return np.array([n.startswith("Head") for n in names])
-    kind = "Arm" if group.endswith("arm") else "Leg"
-    if kind == "Arm":
-        return np.array([n.startswith(side) and n[len(side):].startswith(("Arm", "ForeArm", "Hand")) for n in names])
-    return np.array([n.startswith(side) and n[len(side):].startswith(("UpLeg", "Leg", "Foot", "Toe")) for n in names])
-
 
 def _joint_transforms(sk, q, root):
     """(J, 12) SX: rest-to-posed transform of each joint, R column-major then t."""
@@ -98,10 +66,8 @@ class PenetrationTerm:
                  root_radius: float = 0.35, seed: int = 0):
         rng = np.random.default_rng(seed)
         self.character = character
-        sk = character.skeleton
-        names = _vertex_canonical_joint(character, mapping)
+        regions = body_regions(character, mapping)
         rest = character.vertices
-        rest_pos = sk.rest_world[0]
         used = np.zeros(character.num_vertices, bool)
         used[character.faces.ravel()] = True
         self.height = float(np.ptp(rest[:, 1]))
@@ -110,20 +76,18 @@ class PenetrationTerm:
         pool = rng.choice(np.flatnonzero(used), size=min(n_reference, int(used.sum())), replace=False)
         pool_mask = np.zeros(character.num_vertices, bool)
         pool_mask[pool] = True
-        group_list = [g for g in _GROUPS if all(mapping.rig_index(n) >= 0 for n in _GROUPS[g][:1])]
-        per_group = max(1, n_query // len(group_list))
-        for g in group_list:
-            member = _in_group(names, g) & used
-            root = mapping.rig_index(_GROUPS[g][0])
-            child = mapping.rig_index(_GROUPS[g][1]) if len(_GROUPS[g]) > 1 else mapping.rig_index("Neck")
-            length = np.linalg.norm(rest_pos[child] - rest_pos[root])
-            far = np.linalg.norm(rest - rest_pos[root], axis=1) > root_radius * length
+        per_group = max(1, n_query // len(QUERY_GROUPS))
+        for g in QUERY_GROUPS:
+            member = regions.mask(g) & used
+            far = (np.linalg.norm(rest - regions.root_positions[g], axis=1)
+                   > root_radius * regions.root_bone_lengths[g])
             cand = np.flatnonzero(member & far)
             if cand.size == 0:
                 continue
             queries.append(rng.choice(cand, size=min(per_group, cand.size), replace=False))
             groups.append(np.full(queries[-1].size, len(refs)))
-            refs.append(np.flatnonzero(pool_mask & ~member & (names != _JUNCTION[g])))
+            junction = regions.parts == PARTS.index(GROUP_JUNCTION[g])
+            refs.append(np.flatnonzero(pool_mask & ~member & ~junction))
         self.query = np.concatenate(queries)
         self.query_group = np.concatenate(groups)
         self.references = refs  # per group index

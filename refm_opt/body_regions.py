@@ -1,4 +1,4 @@
-"""Body regions of a skinned character, for the penetration metric.
+"""Body regions of a skinned character, shared by the penetration metric and the E_pen energy term.
 
 Every vertex takes the region of its dominant skin joint (largest weight),
 read on the canonical topology: ``left_arm``/``right_arm`` (upper arm,
