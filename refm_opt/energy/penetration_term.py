@@ -27,17 +27,14 @@ from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character
 from refm_opt.skinning import skin_with_normals, skin_weight_matrix, vertex_normals
-from refm_opt.energy.symbolic import qmul, qrotate
+from refm_opt.energy.symbolic import fk_symbolic, qmul, qrotate
+from refm_opt.energy.terms import clip_matrix
 
 def _joint_transforms(sk, q, root):
     """(J, 12) SX: rest-to-posed transform of each joint, R column-major then t."""
     J = sk.num_joints
     rest_pos, rest_rot = sk.rest_world
-    pos, rot = [root], [q[0:4]]
-    for j in range(1, J):
-        p = int(sk.parents[j])
-        rot.append(qmul(rot[p], q[4 * j:4 * j + 4]))
-        pos.append(pos[p] + qrotate(rot[p], ca.DM(sk.offsets[j])))
+    pos, rot = fk_symbolic(sk, q, root)
     cols = []
     for j in range(J):
         conj = ca.DM([rest_rot[j, 0], -rest_rot[j, 1], -rest_rot[j, 2], -rest_rot[j, 3]])
@@ -51,12 +48,6 @@ def _joint_transforms(sk, q, root):
 def _apply_columns(B: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``R @ v`` for blended transforms B (..., 12) (R column-major in B[..., :9]) and vectors v (..., 3)."""
     return B[..., 0:3] * v[..., 0:1] + B[..., 3:6] * v[..., 1:2] + B[..., 6:9] * v[..., 2:3]
-
-
-def clip_matrix_local(rotations: np.ndarray) -> np.ndarray:
-    """(T, J, 4) -> (4J, T)."""
-    T, J, _ = rotations.shape
-    return rotations.reshape(T, 4 * J).T
 
 
 class PenetrationTerm:
@@ -154,7 +145,7 @@ class PenetrationTerm:
         """
         T, J = rotations.shape[:2]
         fka, rev = self._mapped(T)
-        Q, R = clip_matrix_local(rotations), root.T
+        Q, R = clip_matrix(rotations), root.T
         A = np.array(fka(Q, R)).reshape(J, T, 12).transpose(1, 0, 2)  # mapped output is (J, 12 T) -> (T, J, 12)
         W = self.weights  # (S, J) for the sampled vertices (self.all_ids)
         # Blended transforms of the samples (T, S, 12), one GEMM; R column-major, so R v = sum_b R[:, b] v_b.

@@ -27,6 +27,16 @@ def qrotate(q, v):
     return v + w * t + ca.cross(u, t)
 
 
+def fk_symbolic(skeleton: Skeleton, q, root) -> tuple[list, list]:
+    """World positions ((3, 1) each) and rotations ((4, 1) each) of every joint from symbols ``q`` (4J) and ``root`` (3)."""
+    pos, rot = [root], [q[0:4]]
+    for j in range(1, skeleton.num_joints):
+        p = int(skeleton.parents[j])
+        rot.append(qmul(rot[p], q[4 * j:4 * j + 4]))
+        pos.append(pos[p] + qrotate(rot[p], ca.DM(skeleton.offsets[j])))
+    return pos, rot
+
+
 def fk_function(skeleton: Skeleton, joints: np.ndarray | None = None) -> ca.Function:
     """One frame of forward kinematics: ``fk(q[4J], root[3]) -> pos[3M]`` for the M rows of ``joints``.
 
@@ -36,12 +46,6 @@ def fk_function(skeleton: Skeleton, joints: np.ndarray | None = None) -> ca.Func
     J = skeleton.num_joints
     q = ca.SX.sym("q", 4 * J)
     root = ca.SX.sym("root", 3)
-    pos = [None] * J
-    rot = [None] * J
-    pos[0], rot[0] = root, q[0:4]
-    for j in range(1, J):
-        p = int(skeleton.parents[j])
-        rot[j] = qmul(rot[p], q[4 * j:4 * j + 4])
-        pos[j] = pos[p] + qrotate(rot[p], ca.DM(skeleton.offsets[j]))
+    pos, _ = fk_symbolic(skeleton, q, root)
     sel = range(J) if joints is None else [int(j) for j in joints]
     return ca.Function("fk", [q, root], [ca.vertcat(*[pos[j] for j in sel])], ["q", "root"], ["pos"])
