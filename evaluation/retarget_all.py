@@ -69,15 +69,17 @@ def main(argv: list[str] | None = None) -> None:
         for line in log_path.read_text().splitlines():
             r = json.loads(line)
             done.add((r["clip"], r["character"]))
-    todo = [(c, n) for n in chars for c in clips if (str(c.relative_to(data)), n) not in done]
+    # Clip-major order: each clip is read once and serves every character.
+    todo = [(c, n) for c in clips for n in chars if (str(c.relative_to(data)), n) not in done]
     clip_cache: dict = {}
+    target_cache: dict = {}  # every character is read once
     with log_path.open("a") as log:
         for clip_path, name in tqdm(todo, desc="pairs", unit="pair"):
-            if len(clip_cache) > 2:
+            if clip_path not in clip_cache:
                 clip_cache.clear()
             dest = scratch / name / f"{clip_path.stem}.{args.format}"
             row = {"clip": str(clip_path.relative_to(data)), "character": name}
-            row.update(run_pair(clip_path, chars[name], dest, clip_cache, {}))
+            row.update(run_pair(clip_path, chars[name], dest, clip_cache, target_cache))
             if not args.keep and dest.exists():
                 dest.unlink()
             log.write(json.dumps(row) + "\n")

@@ -34,8 +34,9 @@ def main(argv: list[str] | None = None) -> None:
     data = shared_data(args.data)
     out = Path(args.output)
     chars = character_files(data, out / "characters", presets_only=not args.quaternius)
+    # Clip-major order: run_pairs reads each clip once.
     pairs = [Pair(str(c), name, str(path), method, c.parent.name)
-             for method in args.methods.split(",") for name, path in chars.items() for c in shared_clips(data)]
+             for c in shared_clips(data) for name, path in chars.items() for method in args.methods.split(",")]
     rows = run_pairs(pairs, out / "results.jsonl", fps=args.fps, max_frames=args.max_frames)
     sections = [("Mean per method", summary_table(rows, "method")),
                 ("Mean per character", summary_table(rows, "target/method")),

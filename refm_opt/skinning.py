@@ -63,6 +63,12 @@ def skin_weight_matrix(character: Character):
     return W
 
 
+def dense_weight_rows(character: Character, vertex_ids: np.ndarray) -> np.ndarray:
+    """Dense skin weights (N, J) of the vertices ``vertex_ids`` (N,)."""
+    W = skin_weight_matrix(character)[np.asarray(vertex_ids)]
+    return W.toarray() if sparse.issparse(W) else np.asarray(W)
+
+
 def _apply(R: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``R[n, t] @ v[n]`` for (N, T, 3, 3) and (N, 3), as (T, N, 3)."""
     return np.einsum("ntab,nb->tna", R, v)

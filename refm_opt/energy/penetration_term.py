@@ -26,7 +26,7 @@ from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, body_regi
 from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character
-from refm_opt.skinning import skin_with_normals, skin_weight_matrix, vertex_normals
+from refm_opt.skinning import dense_weight_rows, skin_with_normals, vertex_normals
 from refm_opt.energy.symbolic import fk_symbolic, qmul, qrotate
 from refm_opt.energy.terms import clip_matrix
 
@@ -84,25 +84,23 @@ class PenetrationTerm:
         self.references = refs  # per group index
         self.all_ids = np.unique(np.concatenate([self.query] + refs))
         self.rest_normals = vertex_normals(character.vertices, character.faces)
-        W = skin_weight_matrix(character)
-        self.weights = np.asarray(W[self.all_ids].todense() if hasattr(W, "todense") else W[self.all_ids])
-        self._slot = {int(v): k for k, v in enumerate(self.all_ids)}
-        self._query_slot = np.array([self._slot[int(v)] for v in self.query])
-        self._ref_slots = [np.array([self._slot[int(v)] for v in ref]) for ref in self.references]
-        self._function = None
+        self.weights = dense_weight_rows(character, self.all_ids)  # (S, J)
+        # Position of each query / reference vertex among the sampled vertices ``all_ids``.
+        self._query_slot = np.searchsorted(self.all_ids, self.query)
+        self._ref_slots = [np.searchsorted(self.all_ids, ref) for ref in self.references]
+        self._function = None  # (T, symbolic E_pen) built once per clip length
         self._fka = None
+        self._mapped_cache: dict[int, tuple[ca.Function, ca.Function]] = {}
 
     def correspondences(self, rotations: np.ndarray, root: np.ndarray) -> np.ndarray:
         """Nearest reference vertex id (T, Q) of every query sample, posed by (T, J, 4) rotations and (T, 3) root."""
         pos, rot = forward_kinematics(self.character.skeleton, rotations, root)
         verts, _ = skin_with_normals(self.character, pos, rot, self.rest_normals, self.all_ids)
-        slot = np.array([self._slot[int(v)] for v in self.query])
         out = np.empty((rotations.shape[0], self.query.size), np.int64)
-        for g, ref in enumerate(self.references):
+        for g, (ref, rs) in enumerate(zip(self.references, self._ref_slots)):
             qs = np.flatnonzero(self.query_group == g)
-            rs = np.array([self._slot[int(v)] for v in ref])
             for t in range(rotations.shape[0]):
-                _, i = cKDTree(verts[t, rs]).query(verts[t, slot[qs]])
+                _, i = cKDTree(verts[t, rs]).query(verts[t, self._query_slot[qs]])
                 out[t, qs] = ref[i]
         return out
 
@@ -121,15 +119,14 @@ class PenetrationTerm:
 
     def _mapped(self, T: int) -> tuple[ca.Function, ca.Function]:
         """The transform function and its reverse mode, mapped over T frames (built once per T)."""
-        cache = self.__dict__.setdefault("_mapped_cache", {})
-        if T not in cache:
+        if T not in self._mapped_cache:
             f = self.transforms_function()
-            cache[T] = (f.map(T), f.reverse(1).map(T))
-        return cache[T]
+            self._mapped_cache[T] = (f.map(T), f.reverse(1).map(T))
+        return self._mapped_cache[T]
 
     def transforms_function(self) -> ca.Function:
         """``fkA(q[4J], root[3]) -> A[J, 12]``: each joint's rest-to-posed transform (R column-major, then t)."""
-        if getattr(self, "_fka", None) is None:
+        if self._fka is None:
             sk = self.character.skeleton
             J = sk.num_joints
             q, root = ca.SX.sym("q", 4 * J), ca.SX.sym("root", 3)
@@ -215,7 +212,7 @@ class PenetrationTerm:
         vr = ca.SX.sym("vr", 3 * Qn)
         nr = ca.SX.sym("nr", 3 * Qn)
         A = _joint_transforms(sk, q, root)  # (J, 12)
-        wq = ca.DM(self.weights[[self._slot[int(v)] for v in self.query]])
+        wq = ca.DM(self.weights[self._query_slot])
         vq = self.character.vertices[self.query]
         Bq, Br = ca.mtimes(wq, A), ca.mtimes(wr, A)  # (Q, 12)
         total = 0
@@ -240,9 +237,7 @@ class PenetrationTerm:
     def pair_inputs(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Wr (Q, J*T), vr (3Q, T), nr (3Q, T)) for correspondences (T, Q)."""
         T, Qn = pairs.shape
-        W = skin_weight_matrix(self.character)
-        dense = np.asarray(W.todense()) if hasattr(W, "todense") else W
-        wr = dense[pairs]  # (T, Q, J)
+        wr = dense_weight_rows(self.character, pairs.ravel()).reshape(T, Qn, -1)  # (T, Q, J)
         vr = self.character.vertices[pairs].reshape(T, 3 * Qn).T
         nr = self.rest_normals[pairs].reshape(T, 3 * Qn).T
         return np.concatenate(list(wr), axis=1), vr, nr
