@@ -47,7 +47,7 @@ from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, BodyRegio
 from refm_opt.kinematics import motion_world
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character, Motion
-from refm_opt.skinning import skin_with_normals, vertex_normals
+from refm_opt.skinning import BlendSkinner, skin_with_normals, vertex_normals
 
 
 @dataclass(frozen=True)
@@ -116,6 +116,7 @@ class PenetrationMetric:
         self.config = config
         self.regions: BodyRegions = body_regions(character, mapping)
         self.rest_normals = vertex_normals(character.vertices, character.faces)
+        self.skinner = BlendSkinner(character, self.rest_normals)
         used = np.zeros(character.num_vertices, bool)
         used[character.faces.ravel()] = True
         self.groups: dict[str, GroupSets] = {}
@@ -145,6 +146,9 @@ class PenetrationMetric:
         self._part_order = [k for k in range(len(PARTS)) if self.part_index[k].size]
         self._serves_table = np.stack([self._serves[k] for k in self._part_order])  # (P, N)
         self._serves_strict_table = np.stack([self._serves_strict[k] for k in self._part_order])
+        # Used vertices ordered by part, for the per-frame part bounding boxes (one reduceat).
+        self._by_part = np.concatenate([self.part_index[k] for k in self._part_order])
+        self._part_starts = np.cumsum([0] + [self.part_index[k].size for k in self._part_order[:-1]])
         self._rest_result = None
 
     @property
@@ -165,9 +169,12 @@ class PenetrationMetric:
         best, best_s = np.full(N, np.inf), np.full(N, np.inf)
         near, near_s = np.zeros(N, np.int64), np.full(N, -1, np.int64)
         parts = self._part_order
-        lo = np.stack([verts[self.part_index[k]].min(axis=0) for k in parts])[:, None]  # (P, 1, 3)
-        hi = np.stack([verts[self.part_index[k]].max(axis=0) for k in parts])[:, None]
-        gap = np.maximum(np.maximum(lo - q[None], q[None] - hi), 0.0)
+        # Squared distance of every point to every part's box (float32: it only prunes; bounds get a margin).
+        grouped = verts[self._by_part].astype(np.float32)
+        lo = np.minimum.reduceat(grouped, self._part_starts, axis=0)[:, None]  # (P, 1, 3)
+        hi = np.maximum.reduceat(grouped, self._part_starts, axis=0)[:, None]
+        q32 = q.astype(np.float32)[None]
+        gap = np.maximum(np.maximum(lo - q32, q32 - hi), 0.0)
         gap2 = np.where(self._serves_table, np.einsum("pnd,pnd->pn", gap, gap), np.inf)  # (P, N)
         trees = {}
 
@@ -195,7 +202,7 @@ class PenetrationMetric:
         # Pass 2: every other part, for the points whose box distance can still beat their best.
         for p in range(len(parts)):
             bound = np.where(self._serves_strict[parts[p]], best_s, best)
-            cand = np.flatnonzero((first != p) & (gap2[p] < bound * bound))
+            cand = np.flatnonzero((first != p) & (gap2[p] < (bound * bound) * (1.0 + 1e-4)))
             if cand.size:
                 search(p, cand, bounded=True)
         pen = np.einsum("nd,nd->n", verts[near] - q, normals[near]) > 0
@@ -237,8 +244,7 @@ class PenetrationMetric:
         flags = np.zeros((T, self.character.num_vertices), bool) if keep_flags else None
         chunk = 16  # skin a few frames at a time: bounded memory for long clips
         for a in range(0, T, chunk):
-            verts, normals = skin_with_normals(self.character, positions[a:a + chunk], world_rotations[a:a + chunk],
-                                               self.rest_normals)
+            verts, normals = self.skinner.vertices_and_normals(positions[a:a + chunk], world_rotations[a:a + chunk])
             for k in range(verts.shape[0]):
                 counts[a + k] = self._frame(verts[k], normals[k], None if flags is None else flags[a + k])
         return counts, flags

@@ -24,26 +24,6 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return out
 
 
-def blend_transforms(
-    character: Character, positions: np.ndarray, world_rotations: np.ndarray, vertex_ids: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Blended linear parts (N, T, 3, 3) and translations (N, T, 3) of linear blend skinning.
-
-    A vertex ``v[n]`` (rest) goes to ``R[n, t] @ v[n] + t[n, t]`` (vertex-major layout).
-    """
-    rest_pos, rest_rot = character.skeleton.rest_world
-    delta = quat.multiply(world_rotations, quat.conjugate(rest_rot)[None])
-    R = quat.to_matrix(delta)  # (T, J, 3, 3): rigid transform of each joint from rest to posed
-    t = positions - np.einsum("tjab,jb->tja", R, rest_pos)
-    T, J = R.shape[:2]
-    M = np.concatenate((R.reshape(T, J, 9), t), axis=-1).transpose(1, 0, 2).reshape(J, T * 12)
-    W = skin_weight_matrix(character)
-    if vertex_ids is not None:
-        W = W[np.asarray(vertex_ids)]
-    blended = np.asarray(W @ M).reshape(-1, T, 12)  # (N, T, 12)
-    return blended[..., :9].reshape(-1, T, 3, 3), blended[..., 9:]
-
-
 _WEIGHT_MATRICES: "weakref.WeakKeyDictionary[Character, np.ndarray]" = weakref.WeakKeyDictionary()
 DENSE_WEIGHTS_MAX = 20_000_000  # V x J entries kept dense (BLAS is far faster than sparse here)
 
@@ -69,9 +49,69 @@ def dense_weight_rows(character: Character, vertex_ids: np.ndarray) -> np.ndarra
     return W.toarray() if sparse.issparse(W) else np.asarray(W)
 
 
-def _apply(R: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``R[n, t] @ v[n]`` for (N, T, 3, 3) and (N, 3), as (T, N, 3)."""
-    return np.einsum("ntab,nb->tna", R, v)
+def joint_deltas(character: Character, positions: np.ndarray, world_rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rest-to-posed rigid transform of every joint: linear parts (T, J, 3, 3) and translations (T, J, 3), metres."""
+    rest_pos, rest_rot = character.skeleton.rest_world
+    R = quat.to_matrix(quat.multiply(world_rotations, quat.conjugate(rest_rot)[None]))
+    return R, positions - np.einsum("tjab,jb->tja", R, rest_pos)
+
+
+def _weighted_points(character: Character, points: np.ndarray, vertex_ids: np.ndarray, homogeneous: bool) -> sparse.csr_matrix:
+    """Sparse (N, J C) matrix with entries ``w[v, j] * p_v[c]``: p = (x, y, z[, 1]) of ``points`` (N, 3), C = 3 or 4."""
+    joints, weights = character.skin_joints[vertex_ids], character.skin_weights[vertex_ids]
+    N, K = joints.shape
+    p = np.concatenate((points, np.ones((N, 1))), axis=1) if homogeneous else points
+    C = p.shape[1]
+    rows = np.repeat(np.arange(N), K * C)
+    cols = (joints[:, :, None] * C + np.arange(C)).ravel()
+    vals = (weights[:, :, None] * p[:, None, :]).ravel()
+    return sparse.csr_matrix((vals, (rows, cols)), shape=(N, character.skeleton.num_joints * C))
+
+
+class BlendSkinner:
+    """Linear blend skinning of (some of) a character's vertices, and optionally normals, as sparse products.
+
+    A posed vertex is ``sum_j w[v, j] (R_j x_v + t_j)``, i.e. the row ``w[v, j] (x_v, 1)`` of a sparse
+    (N, 4 J) matrix times the stacked transforms (4 J, 3 T): one product skins every frame. Normals use
+    the linear parts only and are renormalised (zero-length normals stay zero).
+
+    Parameters
+    ----------
+    character : the skinned character (V vertices, K influences).
+    rest_normals : (V, 3) unit rest normals, or None for positions only.
+    vertex_ids : (N,) int vertices to skin (default all V).
+    """
+
+    def __init__(self, character: Character, rest_normals: np.ndarray | None = None, vertex_ids: np.ndarray | None = None):
+        ids = np.arange(character.num_vertices) if vertex_ids is None else np.asarray(vertex_ids)
+        self.character = character
+        self._points = _weighted_points(character, character.vertices[ids], ids, homogeneous=True)
+        self._normals = None if rest_normals is None else _weighted_points(character, rest_normals[ids], ids, homogeneous=False)
+
+    def _stacked(self, positions: np.ndarray, world_rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Stacked transforms (4 J, 3 T) for points and linear parts (3 J, 3 T) for normals."""
+        R, t = joint_deltas(self.character, positions, world_rotations)
+        T, J = R.shape[:2]
+        lin = R.transpose(1, 3, 0, 2)  # (J, c, T, a): R[t, j, a, c]
+        full = np.concatenate((lin, t.transpose(1, 0, 2)[:, None]), axis=1).reshape(4 * J, 3 * T)
+        return full, lin.reshape(3 * J, 3 * T)
+
+    def vertices(self, positions: np.ndarray, world_rotations: np.ndarray) -> np.ndarray:
+        """Posed vertices (T, N, 3), metres, for posed joints (T, J, 3) and world rotations (T, J, 4)."""
+        full, _ = self._stacked(positions, world_rotations)
+        T = positions.shape[0]
+        return np.asarray(self._points @ full).reshape(-1, T, 3).transpose(1, 0, 2)
+
+    def vertices_and_normals(self, positions: np.ndarray, world_rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Posed vertices (T, N, 3) and unit normals (T, N, 3); needs ``rest_normals``."""
+        if self._normals is None:
+            raise ValueError("BlendSkinner was built without rest normals")
+        full, lin = self._stacked(positions, world_rotations)
+        T = positions.shape[0]
+        verts = np.asarray(self._points @ full).reshape(-1, T, 3).transpose(1, 0, 2)
+        n = np.asarray(self._normals @ lin).reshape(-1, T, 3).transpose(1, 0, 2)
+        norm = np.linalg.norm(n, axis=-1, keepdims=True)
+        return verts, np.divide(n, norm, out=np.zeros_like(n), where=norm > 1e-20)
 
 
 def skin_vertices(
@@ -96,9 +136,7 @@ def skin_vertices(
     -------
     (T, N, 3) float, metres
     """
-    Rb, tb = blend_transforms(character, positions, world_rotations, vertex_ids)
-    v = character.vertices if vertex_ids is None else character.vertices[np.asarray(vertex_ids)]
-    return _apply(Rb, v) + tb.transpose(1, 0, 2)
+    return BlendSkinner(character, vertex_ids=vertex_ids).vertices(positions, world_rotations)
 
 
 def skin_with_normals(
@@ -108,10 +146,8 @@ def skin_with_normals(
     rest_normals: np.ndarray,
     vertex_ids: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Posed vertices (T, N, 3) and unit normals (T, N, 3): rest normals (V, 3) turned by the blended linear part."""
-    Rb, tb = blend_transforms(character, positions, world_rotations, vertex_ids)
-    ids = slice(None) if vertex_ids is None else np.asarray(vertex_ids)
-    verts = _apply(Rb, character.vertices[ids]) + tb.transpose(1, 0, 2)
-    n = _apply(Rb, rest_normals[ids])
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
-    return verts, np.divide(n, norm, out=np.zeros_like(n), where=norm > 1e-20)
+    """Posed vertices (T, N, 3) and unit normals (T, N, 3): rest normals (V, 3) turned by the blended linear part.
+
+    Repeated calls on one character should hold a ``BlendSkinner`` instead (it builds its matrices once).
+    """
+    return BlendSkinner(character, rest_normals, vertex_ids).vertices_and_normals(positions, world_rotations)

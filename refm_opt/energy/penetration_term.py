@@ -26,7 +26,7 @@ from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, body_regi
 from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character
-from refm_opt.skinning import dense_weight_rows, skin_with_normals, vertex_normals
+from refm_opt.skinning import BlendSkinner, dense_weight_rows, vertex_normals
 from refm_opt.energy.symbolic import fk_symbolic, qmul, qrotate
 from refm_opt.energy.terms import clip_matrix
 
@@ -84,6 +84,8 @@ class PenetrationTerm:
         self.references = refs  # per group index
         self.all_ids = np.unique(np.concatenate([self.query] + refs))
         self.rest_normals = vertex_normals(character.vertices, character.faces)
+        self._sample_skinner = BlendSkinner(character, vertex_ids=self.all_ids)
+        self._skinner = BlendSkinner(character, self.rest_normals)
         self.weights = dense_weight_rows(character, self.all_ids)  # (S, J)
         # Position of each query / reference vertex among the sampled vertices ``all_ids``.
         self._query_slot = np.searchsorted(self.all_ids, self.query)
@@ -95,7 +97,7 @@ class PenetrationTerm:
     def correspondences(self, rotations: np.ndarray, root: np.ndarray) -> np.ndarray:
         """Nearest reference vertex id (T, Q) of every query sample, posed by (T, J, 4) rotations and (T, 3) root."""
         pos, rot = forward_kinematics(self.character.skeleton, rotations, root)
-        verts, _ = skin_with_normals(self.character, pos, rot, self.rest_normals, self.all_ids)
+        verts = self._sample_skinner.vertices(pos, rot)
         out = np.empty((rotations.shape[0], self.query.size), np.int64)
         for g, (ref, rs) in enumerate(zip(self.references, self._ref_slots)):
             qs = np.flatnonzero(self.query_group == g)
@@ -109,7 +111,7 @@ class PenetrationTerm:
         if pairs is None:
             pairs = self.correspondences(rotations, root)
         pos, rot = forward_kinematics(self.character.skeleton, rotations, root)
-        verts, normals = skin_with_normals(self.character, pos, rot, self.rest_normals)
+        verts, normals = self._skinner.vertices_and_normals(pos, rot)
         T = rotations.shape[0]
         q = verts[:, self.query]
         r = verts[np.arange(T)[:, None], pairs]
