@@ -25,7 +25,7 @@ from refm_opt.errors import InputError
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.pipeline import RetargetOptions, retarget
 
-METRICS = ("pen", "pen_strict", "rest_pen", "rest_pen_strict", "curv", "foot_skate", "sem_sim", "mse", "time_s")
+METRICS = ("pen", "pen_strict", "rest_pen", "rest_pen_strict", "curv", "foot_skate", "floor_pen", "sem_sim", "mse", "time_s")
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 Keys: ``pen``, ``pen_strict``, ``rest_pen``, ``rest_pen_strict`` (the
 character's rest-pose floor), ``curv`` (m/s^2), ``mse`` (height-normalised,
 ``None`` without ground truth), ``sem_sim`` (``None`` without an encoder),
-``foot_skate`` (m/s), ``frames``.
+``foot_skate`` (m/s), ``floor_pen`` (m), ``frames``.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from refm_opt.skeleton import Character, Motion, Skeleton
 from evaluation.motion_metrics import (
     SemanticEncoder,
     curvature,
+    floor_penetration,
     foot_skating,
     position_error,
     semantic_similarity,
@@ -52,5 +53,6 @@ class MotionEvaluator:
         out["mse"] = None if ground_truth is None else position_error(sk, self.mapping, motion, *ground_truth)
         out["sem_sim"] = semantic_similarity(self.encoder, source, (sk, self.mapping, motion))
         out["foot_skate"] = foot_skating(sk, self.mapping, motion, self.floor)
+        out["floor_pen"] = floor_penetration(self.pen.lowest_heights(motion), self.floor)
         out["frames"] = motion.num_frames
         return out

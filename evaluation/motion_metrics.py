@@ -10,6 +10,8 @@
 - **Foot skating**: mean horizontal speed (m/s) of foot and toe joints while
   in contact; a joint is in contact when its height above the rest floor is
   within ``CONTACT_MARGIN`` x height / 1.7 of its rest height above the floor.
+- **Floor penetration**: mean over frames of how far (m) the lowest skinned
+  vertex is below the floor (the lowest rest vertex); 0 when never below.
 - **Sem_sim**: cosine similarity of semantic embeddings of the source and
   the result, through a ``SemanticEncoder``; ``None`` until one is given.
 """
@@ -89,6 +91,11 @@ def foot_skating(skeleton: Skeleton, mapping: RigMapping, motion: Motion, floor:
     both = contact[1:] & contact[:-1]
     speed = np.linalg.norm(p[1:, :, [0, 2]] - p[:-1, :, [0, 2]], axis=-1) * motion.fps
     return float(speed[both].mean()) if both.any() else 0.0
+
+
+def floor_penetration(lowest: np.ndarray, floor: float) -> float:
+    """Mean depth (m) below ``floor`` of the per-frame lowest vertex heights (T,)."""
+    return float(np.maximum(floor - lowest, 0.0).mean()) if lowest.size else 0.0
 
 
 def semantic_similarity(

@@ -254,6 +254,13 @@ class PenetrationMetric:
         pos, rot = motion_world(self.character.skeleton, motion)
         return self.evaluate_world(pos, rot, keep_flags)
 
+    def lowest_heights(self, motion: Motion) -> np.ndarray:
+        """Height (m) of the lowest skinned vertex in every frame (T,) of ``motion``."""
+        pos, rot = motion_world(self.character.skeleton, motion)
+        chunk = 64
+        return np.concatenate([self.skinner.vertices(pos[a:a + chunk], rot[a:a + chunk])[..., 1].min(axis=1)
+                               for a in range(0, pos.shape[0], chunk)]) if pos.shape[0] else np.zeros(0)
+
     def rest_floor(self) -> tuple[float, float]:
         """(Pen, strict Pen) of the character's rest pose."""
         if self._rest_result is None:

@@ -18,7 +18,7 @@ from pathlib import Path
 from evaluation.data_paths import character_files, shared_clips, shared_data
 from evaluation.dataset import Pair, deltas_table, paired_deltas, run_pairs, summary_table
 
-DELTA_METRICS = ("pen", "pen_strict", "curv", "foot_skate")
+DELTA_METRICS = ("pen", "pen_strict", "curv", "foot_skate", "floor_pen")
 
 
 def main(argv: list[str] | None = None) -> None:

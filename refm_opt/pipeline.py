@@ -25,13 +25,17 @@ from refm_opt.mapping.rig_mapping import map_rig
 from refm_opt.plugins import ReportContext, registry
 from refm_opt.resample import parse_frame_range, resample
 from refm_opt.retarget.copy_init import Rig, RigPair, copy_retarget, prepare_pair
+from refm_opt.retarget.ik_init import ik_retarget
 from refm_opt.skeleton import Motion
 
 log = logging.getLogger(__name__)
 OUTPUT_SUFFIXES = (".bvh", ".glb")
 
 # name -> function(pair, canonical source motion) -> motion on the target skeleton
-INITIALISERS: dict[str, Callable[[RigPair, Motion], Motion]] = {"copy": lambda pair, m: copy_retarget(pair, m)}
+INITIALISERS: dict[str, Callable[[RigPair, Motion], Motion]] = {
+    "copy": lambda pair, m: copy_retarget(pair, m),
+    "ik": lambda pair, m: ik_retarget(pair, m),
+}
 # name -> function(pair, initial target motion) -> (refined motion, report dict)
 REFINERS: dict[str, Callable[[RigPair, Motion], tuple[Motion, dict]]] = {"none": lambda pair, m: (m, {})}
 

@@ -79,29 +79,21 @@ def prepare_pair(source: Rig, target: Rig, source_base: str = "auto", target_bas
     return RigPair(source, target, refs[0], refs[1])
 
 
-def _foot_indices(mapping: RigMapping) -> list[int]:
+def foot_indices(mapping: RigMapping) -> list[int]:
     return [mapping.rig_index(n) for n in FOOT_JOINTS if mapping.rig_index(n) >= 0]
 
 
 def contact_clearance(positions: np.ndarray, mapping: RigMapping) -> float:
     """Height (m) of the lowest foot joint when in contact: 5th percentile over frames of (T, J, 3) ``positions``."""
-    lowest = positions[:, _foot_indices(mapping), 1].min(axis=1)
+    lowest = positions[:, foot_indices(mapping), 1].min(axis=1)
     return float(np.percentile(lowest, 5.0))
 
 
-def copy_retarget(pair: RigPair, motion: Motion | None = None) -> Motion:
-    """Retarget ``motion`` (default: the source rig's motion) onto the target skeleton by copying.
-
-    Returns
-    -------
-    Motion on ``pair.target.skeleton`` with the source's frames and fps.
-    """
+def copy_rotations(pair: RigPair, motion: Motion) -> np.ndarray:
+    """Local rotations (T, J, 4) of the target skeleton that copy ``motion``'s world deltas (module notes)."""
     src, tgt = pair.source, pair.target
-    motion = src.motion if motion is None else motion
-    if motion is None:
-        raise ValueError("copy_retarget needs a source motion")
     topo = topology()
-    s_pos, s_rot = motion_world(src.skeleton, motion)
+    _, s_rot = motion_world(src.skeleton, motion)
     T = motion.num_frames
     tskel = tgt.skeleton
     J = tskel.num_joints
@@ -132,24 +124,46 @@ def copy_retarget(pair: RigPair, motion: Motion | None = None) -> Motion:
         else:
             local = np.broadcast_to(t_ref_l[j], (T, 4))
         world[:, j] = local if j == 0 else quat.multiply(world[:, tskel.parents[j]], local)
-    rotations = quat.sign_continuity(local_from_world(tskel, world), axis=0)
+    return quat.sign_continuity(local_from_world(tskel, world), axis=0)
 
+
+def target_clearance(pair: RigPair, joints: list[int], source_clearance: float, ratio: float) -> float:
+    """Height (m) above the floor of the lowest of the target's ``joints`` in its rest pose.
+
+    The floor is the lowest rest vertex; without a mesh, ``ratio`` x the source's clearance.
+    """
+    tgt = pair.target
+    if tgt.character is None:
+        return ratio * source_clearance
+    rest_pos = tgt.skeleton.rest_world[0]
+    return float(rest_pos[joints, 1].min() - tgt.character.vertices[:, 1].min())
+
+
+def copy_retarget(pair: RigPair, motion: Motion | None = None) -> Motion:
+    """Retarget ``motion`` (default: the source rig's motion) onto the target skeleton by copying.
+
+    Returns
+    -------
+    Motion on ``pair.target.skeleton`` with the source's frames and fps.
+    """
+    src, tgt = pair.source, pair.target
+    motion = src.motion if motion is None else motion
+    if motion is None:
+        raise ValueError("copy_retarget needs a source motion")
+    rotations = copy_rotations(pair, motion)
+    s_pos, _ = motion_world(src.skeleton, motion)
     ratio = pair.target_ref.hips_height / pair.source_ref.hips_height
     c_s = contact_clearance(s_pos, src.mapping)
-    if tgt.character is not None:
-        rest_pos = tskel.rest_world[0]
-        c_t = float(rest_pos[_foot_indices(tgt.mapping), 1].min() - tgt.character.vertices[:, 1].min())
-    else:
-        c_t = ratio * c_s
+    c_t = target_clearance(pair, foot_indices(tgt.mapping), c_s, ratio)
     hips_s = s_pos[:, src.mapping.rig_index("Hips")]
     hips_t = np.empty_like(hips_s)
     hips_t[:, [0, 2]] = ratio * hips_s[:, [0, 2]]
     hips_t[:, 1] = c_t + ratio * (hips_s[:, 1] - c_s)
-    root_translation = _root_from_hips(tskel, tgt.mapping, rotations, hips_t)
+    root_translation = root_from_hips(tgt.skeleton, tgt.mapping, rotations, hips_t)
     return Motion(rotations, root_translation, motion.fps)
 
 
-def _root_from_hips(skeleton: Skeleton, mapping: RigMapping, rotations: np.ndarray, hips: np.ndarray) -> np.ndarray:
+def root_from_hips(skeleton: Skeleton, mapping: RigMapping, rotations: np.ndarray, hips: np.ndarray) -> np.ndarray:
     """Root translation (T, 3) that puts the mapped hips at ``hips`` (T, 3) given local ``rotations`` (T, J, 4)."""
     h = mapping.rig_index("Hips")
     if h == 0:

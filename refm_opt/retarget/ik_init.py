@@ -1,0 +1,299 @@
+"""IK initialisation (``--init ik``): copy, then root, foot and hand targets reached by two-bone IK.
+
+Starting from the copied rotations (``copy_init``):
+
+1. **Root**: with ``k`` = target / source leg length (thigh + shin, both
+   sides averaged, reference poses), the hips follow ``x_t = k x_s``,
+   ``z_t = k z_s`` (stride follows leg length) and ``y_t = c_t + k (y_s -
+   c_s)`` (vertical motion kept in shape; ``c`` the foot contact clearances
+   as in copy).
+2. **Feet**: each ankle's target is the source ankle mapped the same way
+   (its own clearance). Contacts are detected on the source's ankle (heel)
+   and toe joints (``contacts``); during a heel contact the ankle is
+   pinned, during a toe-only contact the toe is (the ankle then follows
+   the copied foot orientation around it), fading in and out over
+   ``blend_s``. Ankle and toe are kept above their floor heights (their
+   rest heights above the lowest rest vertex; without a target mesh, the
+   lowest the source's go, mapped). Where a foot target is out
+   of reach, the hips are lowered just enough (a temporal max filter and a
+   box average keep that smooth).
+3. **Hands**: each hand's target is the target shoulder plus ``k_arm``
+   times the source's shoulder-to-hand vector (``k_arm`` the arm length
+   ratio). Where the source has a hand close to the other hand, the head,
+   the chest or the hips (within ``0.12-0.25`` x hips height, smoothstep),
+   the target keeps that relation scaled by the hips-height ratio instead.
+4. **Two-bone IK** (``two_bone_ik``) on each leg and arm keeps the copied
+   knee and elbow swivel and the foot and hand world orientation.
+
+Joints outside the four limbs keep the copied rotations; chains that are not
+mapped on both rigs are left as copied. Onto the source's own skeleton
+(``k = 1``) every target equals the source position, so the result equals the
+source wherever pinning does not act (i.e. where the source's own contacts
+are still).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import maximum_filter1d, uniform_filter1d
+
+from refm_opt import quaternion as quat
+from refm_opt.kinematics import forward_kinematics, local_from_world, motion_world
+from refm_opt.retarget.contacts import ContactConfig, clean_runs, detect_contacts, pin_offsets
+from refm_opt.retarget.copy_init import (
+    RigPair,
+    contact_clearance,
+    copy_rotations,
+    foot_indices,
+    root_from_hips,
+    target_clearance,
+)
+from refm_opt.retarget.two_bone_ik import Chain, apply_chain_deltas, solve_two_bone
+from refm_opt.skeleton import Motion
+
+SIDES = ("Left", "Right")
+FORWARD = np.array([0.0, 0.0, 1.0])  # the reference poses face +Z
+HAND_ANCHORS = ("Head", "Spine2", "Hips")
+
+
+@dataclass(frozen=True)
+class IKOptions:
+    """What the IK initialisation does beyond copy (all on by default)."""
+
+    contacts: bool = True  # detect and pin foot contacts
+    hands: bool = True  # hand targets by two-bone IK on the arms
+    hand_relations: bool = True  # keep hand-hand / hand-head / hand-body proximity
+    lower_hips: bool = True  # lower the hips where a foot target is out of reach
+    contact: ContactConfig = field(default_factory=ContactConfig)
+    relation_radius: tuple[float, float] = (0.12, 0.25)  # x hips height: full, none
+
+
+def _chain(mapping, names: tuple[str, str, str]) -> Chain | None:
+    idx = [mapping.rig_index(n) for n in names]
+    return Chain(*idx) if min(idx) >= 0 else None
+
+
+def _limb_length(ref_positions: np.ndarray, chains: list[Chain]) -> float:
+    """Mean length (m) of root-middle plus middle-end over ``chains`` in a reference pose (J, 3)."""
+    lengths = [np.linalg.norm(ref_positions[c.middle] - ref_positions[c.root])
+               + np.linalg.norm(ref_positions[c.end] - ref_positions[c.middle]) for c in chains]
+    return float(np.mean(lengths))
+
+
+def _limb_pairs(pair: RigPair, names: tuple[str, str, str]) -> list[tuple[str, Chain, Chain]]:
+    """(side, source chain, target chain) for each side whose chain is mapped on both rigs."""
+    out = []
+    for side in SIDES:
+        full = tuple(side + n for n in names)
+        cs, ct = _chain(pair.source.mapping, full), _chain(pair.target.mapping, full)
+        if cs is not None and ct is not None:
+            out.append((side, cs, ct))
+    return out
+
+
+def _ratio(pair: RigPair, limbs: list[tuple[str, Chain, Chain]]) -> float:
+    """Target / source limb length (hips-height ratio without limbs)."""
+    if not limbs:
+        return pair.target_ref.hips_height / pair.source_ref.hips_height
+    return (_limb_length(pair.target_ref.positions, [t for _, _, t in limbs])
+            / _limb_length(pair.source_ref.positions, [s for _, s, _ in limbs]))
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _pole_hint(pair: RigPair, world: np.ndarray, joint: int, direction: np.ndarray) -> np.ndarray:
+    """``direction`` (reference pose, world) carried by the joint's world rotation change (T, 3)."""
+    delta = quat.multiply(world[:, joint], quat.conjugate(pair.target_ref.world_rotations[joint]))
+    return quat.rotate(delta, np.broadcast_to(direction, delta.shape[:-1] + (3,)))
+
+
+class _Mapper:
+    """Source positions to target space: ``x, z`` scaled by ``k``, heights about each joint's clearance."""
+
+    def __init__(self, pair: RigPair, s_pos: np.ndarray, k: float):
+        self.pair, self.s_pos, self.k = pair, s_pos, k
+
+    def clearances(self, js: int, jt: int) -> tuple[float, float]:
+        """(source, target) floor heights (m) of a joint: its 5th-percentile height and the target's rest one."""
+        c_s = float(np.percentile(self.s_pos[:, js, 1], 5.0))
+        return c_s, target_clearance(self.pair, [jt], c_s, self.k)
+
+    def floor(self, js: int, jt: int) -> float:
+        """Lowest height (m) the target joint may take: its rest height above the lowest rest vertex.
+
+        Without a mesh the floor is unknown: the joint then goes no lower than the source's does (mapped).
+        """
+        c_s, c_t = self.clearances(js, jt)
+        if self.pair.target.character is not None:
+            return c_t
+        return c_t + self.k * (float(self.s_pos[:, js, 1].min()) - c_s)
+
+    def joint(self, js: int, jt: int) -> np.ndarray:
+        """(T, 3) target-space trajectory of source joint ``js`` (target joint ``jt`` gives the clearance)."""
+        c_s, c_t = self.clearances(js, jt)
+        p = self.s_pos[:, js]
+        return np.stack((self.k * p[:, 0], c_t + self.k * (p[:, 1] - c_s), self.k * p[:, 2]), axis=-1)
+
+
+@dataclass(frozen=True)
+class FootPlan:
+    """One foot's ankle target (T, 3), metres, and its final heel (ankle) and toe contact frames (T,) bool."""
+
+    target: np.ndarray
+    heel: np.ndarray
+    toe: np.ndarray
+
+
+def _plan_foot(pair: RigPair, mapper: _Mapper, side: str, cs: Chain, ct: Chain, t_pos: np.ndarray,
+               fps: float, leg_s: float, options: IKOptions) -> FootPlan:
+    """Ankle target of one leg: mapped source ankle, contact pins, floor heights.
+
+    A heel contact frame where the pinned foot would push its toe through the floor is a heel-off
+    (the foot rolls onto the toe): it leaves the heel contact, and the toe contact, if any, takes over.
+    """
+    free = mapper.joint(cs.end, ct.end)
+    T = free.shape[0]
+    floor_ankle = mapper.floor(cs.end, ct.end)
+    toe_s, toe_t = pair.source.mapping.rig_index(side + "ToeBase"), pair.target.mapping.rig_index(side + "ToeBase")
+    has_toe = toe_s >= 0 and toe_t >= 0
+    floor_toe = mapper.floor(toe_s, toe_t) if has_toe else 0.0
+    toe_offset = t_pos[:, toe_t] - t_pos[:, ct.end] if has_toe else np.zeros((T, 3))  # the IK keeps foot orientation
+    heel = np.zeros(T, bool)
+    toe = np.zeros(T, bool)
+    target = free
+    if options.contacts:
+        blend = max(1, int(round(options.contact.blend_s * fps)))
+        heel = detect_contacts(mapper.s_pos[:, cs.end], fps, leg_s, options.contact)
+        if has_toe:
+            toe = detect_contacts(mapper.s_pos[:, toe_s], fps, leg_s, options.contact)
+            for _ in range(2):  # heel-off frames leave the heel contact; their pins change once
+                off_h, _ = pin_offsets(free, heel, floor_ankle, blend)
+                rolled = heel & (free[:, 1] + off_h[:, 1] + toe_offset[:, 1] < floor_toe - 1e-4)
+                if not rolled.any():
+                    break
+                heel = clean_runs(heel & ~rolled, max(1, int(round(options.contact.min_run_s * fps))))
+        off_h, w_h = pin_offsets(free, heel, floor_ankle, blend)
+        correction = w_h[:, None] * off_h
+        if has_toe:
+            off_t, w_t = pin_offsets(free + toe_offset, toe, floor_toe, blend)
+            correction += ((1.0 - w_h) * w_t)[:, None] * off_t
+        target = free + correction
+    lift = np.maximum(floor_ankle - target[:, 1], 0.0)
+    if has_toe:
+        lift = np.maximum(lift, floor_toe - (target[:, 1] + toe_offset[:, 1]))
+    target = target + lift[:, None] * np.array([0.0, 1.0, 0.0])
+    return FootPlan(target, heel, toe)
+
+
+def _hips_drop(t_pos: np.ndarray, legs: list[tuple[Chain, np.ndarray]], window: int) -> np.ndarray:
+    """Smooth downward shift (T,) of the hips that brings every ankle target within reach of its leg (m)."""
+    need = np.zeros(t_pos.shape[0])
+    for ct, target in legs:
+        a = t_pos[:, ct.root]
+        length = (np.linalg.norm(t_pos[:, ct.middle] - a, axis=-1)
+                  + np.linalg.norm(t_pos[:, ct.end] - t_pos[:, ct.middle], axis=-1))
+        horiz2 = np.sum((target[:, [0, 2]] - a[:, [0, 2]]) ** 2, axis=-1)
+        vertical = np.sqrt(np.maximum(length**2 - horiz2, 0.0))
+        need = np.maximum(need, (a[:, 1] - target[:, 1]) - vertical)
+    need = np.where(need > 1e-6, need, 0.0)  # a straight leg that just reaches needs no drop
+    if not need.any():
+        return need
+    # A max filter then a narrower box average: smooth and never less than needed.
+    return uniform_filter1d(maximum_filter1d(need, 2 * window + 1, mode="nearest"), window + 1, mode="nearest")
+
+
+def _hand_targets(pair: RigPair, s_pos: np.ndarray, t_pos: np.ndarray, arms: list[tuple[str, Chain, Chain]],
+                  options: IKOptions) -> dict[str, np.ndarray]:
+    """Wrist target (T, 3) per side: shoulder-relative reach, blended into close hand relations."""
+    k_arm = _ratio(pair, arms)
+    k_h = pair.target_ref.hips_height / pair.source_ref.hips_height
+    free = {side: t_pos[:, ct.root] + k_arm * (s_pos[:, cs.end] - s_pos[:, cs.root]) for side, cs, ct in arms}
+    if not options.hand_relations:
+        return free
+    r_full, r_none = (r * pair.source_ref.hips_height for r in options.relation_radius)
+    sm, tm = pair.source.mapping, pair.target.mapping
+    hand_s = {side: s_pos[:, cs.end] for side, cs, _ in arms}
+    out = {}
+    for side, _, _ in arms:
+        relations, weights = [], []
+        for name in HAND_ANCHORS:
+            a_s, a_t = sm.rig_index(name), tm.rig_index(name)
+            if a_s >= 0 and a_t >= 0:
+                rel = hand_s[side] - s_pos[:, a_s]
+                relations.append(t_pos[:, a_t] + k_h * rel)
+                weights.append(_smoothstep((r_none - np.linalg.norm(rel, axis=-1)) / (r_none - r_full)))
+        other = [s for s in free if s != side]
+        if other:
+            rel = hand_s[side] - hand_s[other[0]]
+            middle = 0.5 * (free[side] + free[other[0]])
+            relations.append(middle + 0.5 * k_h * rel)
+            weights.append(_smoothstep((r_none - np.linalg.norm(rel, axis=-1)) / (r_none - r_full)))
+        if not relations:
+            out[side] = free[side]
+            continue
+        w = np.stack(weights, axis=1)  # (T, R)
+        total = w.sum(axis=1, keepdims=True)
+        w = w / np.maximum(total, 1.0)
+        out[side] = (1.0 - w.sum(axis=1, keepdims=True)) * free[side] + np.einsum("tr,trd->td", w, np.stack(relations, 1))
+    return out
+
+
+def _base(pair: RigPair, motion: Motion, options: IKOptions):
+    """Copied rotations, the mapped root, the posed target and the foot plans (before the hips drop)."""
+    src, tgt = pair.source, pair.target
+    rotations = copy_rotations(pair, motion)
+    s_pos, _ = motion_world(src.skeleton, motion)
+    legs = _limb_pairs(pair, ("UpLeg", "Leg", "Foot"))
+    k = _ratio(pair, legs)
+    mapper = _Mapper(pair, s_pos, k)
+    c_s = contact_clearance(s_pos, src.mapping)
+    c_t = target_clearance(pair, foot_indices(tgt.mapping), c_s, k)
+    hips_s = s_pos[:, src.mapping.rig_index("Hips")]
+    hips_t = np.stack((k * hips_s[:, 0], c_t + k * (hips_s[:, 1] - c_s), k * hips_s[:, 2]), axis=-1)
+    root = root_from_hips(tgt.skeleton, tgt.mapping, rotations, hips_t)
+    t_pos, _ = forward_kinematics(tgt.skeleton, rotations, root)
+    leg_s = _limb_length(pair.source_ref.positions, [s for _, s, _ in legs]) if legs else pair.source_ref.hips_height
+    plans = {side: _plan_foot(pair, mapper, side, cs, ct, t_pos, motion.fps, leg_s, options) for side, cs, ct in legs}
+    return rotations, root, s_pos, t_pos, legs, plans
+
+
+def plan_feet(pair: RigPair, motion: Motion, options: IKOptions = IKOptions()) -> dict[str, FootPlan]:
+    """The foot plan (ankle target, final heel and toe contacts) of each leg mapped on both rigs, by side."""
+    return _base(pair, motion, options)[-1]
+
+
+def ik_retarget(pair: RigPair, motion: Motion, options: IKOptions = IKOptions()) -> Motion:
+    """Retarget ``motion`` (on the source skeleton) onto the target skeleton: copy, then IK (module notes).
+
+    Returns
+    -------
+    Motion on ``pair.target.skeleton`` with the source's frames and fps.
+    """
+    tskel = pair.target.skeleton
+    rotations, root, s_pos, t_pos, legs, plans = _base(pair, motion, options)
+    foot_targets = [(ct, plans[side].target) for side, _, ct in legs]
+    if options.lower_hips and foot_targets:
+        window = max(1, int(round(options.contact.blend_s * motion.fps)))
+        drop = _hips_drop(t_pos, foot_targets, window)
+        if drop.any():
+            root = root - drop[:, None] * np.array([0.0, 1.0, 0.0])
+    t_pos, world = forward_kinematics(tskel, rotations, root)
+    for ct, target in foot_targets:
+        hint = _pole_hint(pair, world, ct.middle, FORWARD)
+        d_root, d_mid, _ = solve_two_bone(t_pos[:, ct.root], t_pos[:, ct.middle], t_pos[:, ct.end], target, hint)
+        world = apply_chain_deltas(tskel, world, ct, d_root, d_mid)
+    arms = _limb_pairs(pair, ("Arm", "ForeArm", "Hand"))
+    if options.hands and arms:
+        hand_targets = _hand_targets(pair, s_pos, t_pos, arms, options)
+        for side, _, ct in arms:
+            hint = _pole_hint(pair, world, ct.middle, -FORWARD)
+            d_root, d_mid, _ = solve_two_bone(t_pos[:, ct.root], t_pos[:, ct.middle], t_pos[:, ct.end],
+                                              hand_targets[side], hint)
+            world = apply_chain_deltas(tskel, world, ct, d_root, d_mid)
+    rotations = quat.sign_continuity(local_from_world(tskel, world), axis=0)
+    return Motion(rotations, root, motion.fps)
