@@ -37,6 +37,8 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target-base", default="auto", choices=("auto", "rest", "first"),
                    help="pose the target's T-pose reference is built from (default auto)")
     p.add_argument("--animation", default="0", help="glTF source: animation index or name")
+    p.add_argument("--steps", type=int, default=4, help="--refine direct: at most K solver steps (default 4)")
+    p.add_argument("--config", dest="energy_config", metavar="FILE", help="--refine direct: TOML energy weights")
 
 
 def _options(args: argparse.Namespace):
@@ -46,6 +48,7 @@ def _options(args: argparse.Namespace):
         init=args.init, refine=args.refine, fps=args.fps, frames=args.frames, source_map=args.source_map,
         target_map=args.target_map, source_units=args.source_units, target_units=args.target_units,
         source_base=args.source_base, target_base=args.target_base, animation=args.animation,
+        steps=args.steps, energy_config=args.energy_config,
     )
 
 
@@ -127,6 +130,10 @@ def demo_files() -> tuple[Path, Path]:
     return Path(str(base.joinpath("cmu_02_01_walk.bvh"))), Path(str(base.joinpath("mpfb2_average.glb")))
 
 
+DEMO_METHODS = (("copy", "copy", "none"), ("copy+direct", "copy", "direct"), ("ik", "ik", "none"),
+                ("ik+direct", "ik", "direct"))
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     import time
 
@@ -136,21 +143,29 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     clip_path, character_path = demo_files()
     out = Path(args.output)
-    t0 = time.perf_counter()
-    result = retarget(load_clip(clip_path), load_target(character_path), RetargetOptions(), with_metrics=True)
-    paths = [out / "walk_on_average.bvh", out / "walk_on_average.glb"]
-    for path in paths:
-        write_motion(path, result)
-    report = dict(result.report, outputs=[str(p) for p in paths], wall_time_s=time.perf_counter() - t0)
-    atomic_write_text(out / "walk_on_average.json", json.dumps(report, indent=2))
-    print("demo: CMU 02_01 walk (embedded) onto an MPFB2 character (embedded), copy initialisation")
-    metrics = (report.get("metrics") or {}).get("final")
-    if metrics:
-        print(f"{'method':8s} {'Pen':>7s} {'Pen strict':>10s} {'Curv m/s2':>10s} {'foot skate':>10s} {'time s':>7s}")
-        print(f"{'copy':8s} {metrics['pen']:7.4f} {metrics['pen_strict']:10.4f} {metrics['curv']:10.3f} "
-              f"{metrics['foot_skate']:10.3f} {report['timings_s']['init']:7.3f}")
-        print(f"(rest-pose floor of the character: Pen {metrics['rest_pen']:.4f}, strict {metrics['rest_pen_strict']:.4f})")
-    for path in paths + [out / "walk_on_average.json"]:
+    clip, target = load_clip(clip_path), load_target(character_path)
+    print("demo: CMU 02_01 walk (embedded) onto an MPFB2 character (embedded), four methods side by side")
+    rows, written = [], []
+    for name, init, refine in DEMO_METHODS:
+        t0 = time.perf_counter()
+        result = retarget(clip, target, RetargetOptions(init=init, refine=refine), with_metrics=True)
+        elapsed = time.perf_counter() - t0 - result.report["timings_s"].get("metrics", 0.0)
+        stem = "walk_on_average" + ("" if name == "copy" else "_" + name.replace("+", "_"))
+        paths = [out / f"{stem}.bvh", out / f"{stem}.glb"]
+        for path in paths:
+            write_motion(path, result)
+        report = dict(result.report, outputs=[str(p) for p in paths], retarget_time_s=elapsed)
+        atomic_write_text(out / f"{stem}.json", json.dumps(report, indent=2))
+        written += paths + [out / f"{stem}.json"]
+        rows.append((name, report["metrics"]["final"] if "metrics" in report else None, elapsed))
+    if all(m is not None for _, m, _ in rows):
+        print(f"{'method':12s} {'Pen':>7s} {'Pen strict':>10s} {'Curv m/s2':>10s} {'foot skate':>10s} {'time s':>7s}")
+        for name, m, elapsed in rows:
+            print(f"{name:12s} {m['pen']:7.4f} {m['pen_strict']:10.4f} {m['curv']:10.3f} {m['foot_skate']:10.3f} {elapsed:7.2f}")
+        m = rows[0][1]
+        print(f"(rest-pose floor of the character: Pen {m['rest_pen']:.4f}, strict {m['rest_pen_strict']:.4f}; "
+              "E_sem off: no semantic encoder yet)")
+    for path in written:
         print(f"wrote {path}")
     print(f"outputs written to {out.resolve()}")
     return 0

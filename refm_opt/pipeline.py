@@ -16,6 +16,7 @@ from typing import Callable
 
 from refm_opt.canonical import topology
 from refm_opt.canonicaliser import canonicalise, decanonicalise
+from refm_opt.energy.config import EnergyConfig
 from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_write_text
 from refm_opt.io.bvh import write_bvh
@@ -24,6 +25,7 @@ from refm_opt.io.loaders import LoadedClip, LoadedTarget, load_clip, load_target
 from refm_opt.mapping.rig_mapping import map_rig
 from refm_opt.plugins import ReportContext, registry
 from refm_opt.resample import parse_frame_range, resample
+from refm_opt.refine_direct import direct_config_with_steps, refine_direct
 from refm_opt.retarget.copy_init import Rig, RigPair, copy_retarget, prepare_pair
 from refm_opt.retarget.ik_init import ik_retarget
 from refm_opt.skeleton import Motion
@@ -36,8 +38,11 @@ INITIALISERS: dict[str, Callable[[RigPair, Motion], Motion]] = {
     "copy": lambda pair, m: copy_retarget(pair, m),
     "ik": lambda pair, m: ik_retarget(pair, m),
 }
-# name -> function(pair, initial target motion) -> (refined motion, report dict)
-REFINERS: dict[str, Callable[[RigPair, Motion], tuple[Motion, dict]]] = {"none": lambda pair, m: (m, {})}
+# name -> function(pair, initial target motion, options) -> (refined motion, report dict)
+REFINERS: dict[str, Callable[[RigPair, Motion, "RetargetOptions"], tuple[Motion, dict]]] = {
+    "none": lambda pair, m, options: (m, {}),
+    "direct": lambda pair, m, options: refine_direct(pair, m, _energy_config(options), direct_config_with_steps(options.steps)),
+}
 
 
 @dataclass
@@ -55,7 +60,13 @@ class RetargetOptions:
     source_base: str = "auto"
     target_base: str = "auto"
     animation: int | str = 0
+    steps: int = 4
+    energy_config: str | Path | None = None
     extra: dict = field(default_factory=dict)
+
+
+def _energy_config(options: RetargetOptions) -> EnergyConfig:
+    return EnergyConfig() if options.energy_config is None else EnergyConfig.from_toml(options.energy_config)
 
 
 @dataclass(frozen=True)
@@ -131,7 +142,7 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
     canon, yaw = canonicalise(source.skeleton, motion, source.mapping, pair.source_ref.forward_local)
     init_motion = INITIALISERS[options.init](pair, canon)
     t_init = time.perf_counter()
-    refined, refine_report = REFINERS[options.refine](pair, init_motion)
+    refined, refine_report = REFINERS[options.refine](pair, init_motion, options)
     t_refine = time.perf_counter()
     out = decanonicalise(refined, yaw)
     report = {

@@ -48,6 +48,7 @@ class SolverConfig:
     steps: int = 4
     step_sizes: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1)
     mask: str = "core22_limbs"
+    normalise: str = "rms"  # "rms": unit RMS over editable samples; "max": the largest quaternion change is 1
 
 
 class EnergyProblem:
@@ -82,18 +83,21 @@ class EnergyProblem:
         self.pen_weight = pen_weight
         self._Q0 = clip_matrix(self.rot0)
 
-    def evaluate(self, rotations: np.ndarray) -> tuple[float, dict, np.ndarray]:
-        """Total energy, terms, and gradient (T, J, 4) at rotations (T, J, 4) (sign-aligned to ``m0``)."""
+    def evaluate(self, rotations: np.ndarray, need_gradient: bool = True) -> tuple[float, dict, np.ndarray | None]:
+        """Total energy, terms, and gradient (T, J, 4) at rotations (T, J, 4) (sign-aligned to ``m0``).
+
+        ``need_gradient=False`` skips the E_pen gradient (line-search candidates) and returns None for it.
+        """
         out = self.function(clip_matrix(rotations), self._R, self._Q0, self.kappa0, self.weights)
         terms = dict(zip(TERM_NAMES, (float(out[1]), float(out[2]), float(out[3]))))
         T, J = rotations.shape[:2]
         grad = np.array(out[5]).T.reshape(T, J, 4)
         total = float(out[0])
         if self.pen_term is not None:
-            pen, pen_grad, _ = self.pen_term.value_and_gradient(rotations, self.initial.root_translation)
+            pen, pen_grad, _ = self.pen_term.value_and_gradient(rotations, self.initial.root_translation, need_gradient)
             terms["pen"] = pen
             total += self.pen_weight * pen
-            grad = grad + self.pen_weight * pen_grad
+            grad = grad + self.pen_weight * pen_grad if need_gradient else None
         return total, terms, grad
 
     def project(self, rotations: np.ndarray) -> np.ndarray:
@@ -143,24 +147,27 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
         d = provider(problem, rot, grad)
         d = quat.tangent_project(d, rot)
         d[:, ~problem.mask] = 0.0
-        rms = float(np.sqrt(np.mean(np.sum(d[:, problem.mask] ** 2, axis=-1))))
-        if rms < 1e-12:
+        norms = np.sqrt(np.sum(d[:, problem.mask] ** 2, axis=-1))
+        scale = float(norms.max() if config.normalise == "max" else np.sqrt(np.mean(norms**2)))
+        if scale < 1e-12:
             reason = "zero_direction"
             break
-        d /= rms
-        best = (energy, terms, grad, rot, 0.0)
+        d /= scale
+        best = (energy, terms, rot, 0.0)
         for a in config.step_sizes:
             if a == 0.0:
                 continue
             cand = problem.project(rot + a * d)
-            e, t, g = problem.evaluate(cand)
+            e, t, _ = problem.evaluate(cand, need_gradient=False)
             n_evals += 1
             if e < best[0]:
-                best = (e, t, g, cand, a)
-        if best[4] == 0.0:
+                best = (e, t, cand, a)
+        if best[3] == 0.0:
             reason = "no_improvement"
             break
-        energy, terms, grad, rot, a = best
+        energy, terms, rot, a = best
+        _, _, grad = problem.evaluate(rot)
+        n_evals += 1
         energies.append(energy)
         term_hist.append(terms)
         accepted.append(a)

@@ -135,10 +135,24 @@ class PenetrationTerm:
             self._fka = ca.Function("fkA", [q, root], [_joint_transforms(sk, q, root)], ["q", "root"], ["A"])
         return self._fka
 
-    def value_and_gradient(self, rotations: np.ndarray, root: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    def _nearest_slots(self, posed: np.ndarray) -> np.ndarray:
+        """(T, Q) sample slot of each query's nearest reference, for posed samples (T, S, 3): a KD-tree per frame and group."""
+        T = posed.shape[0]
+        pslot = np.empty((T, self.query.size), np.int64)
+        for g, rs in enumerate(self._ref_slots):
+            qs = np.flatnonzero(self.query_group == g)
+            qslot = self._query_slot[qs]
+            for t in range(T):
+                _, k = cKDTree(posed[t, rs], balanced_tree=False, compact_nodes=False).query(posed[t, qslot])
+                pslot[t, qs] = rs[k]
+        return pslot
+
+    def value_and_gradient(self, rotations: np.ndarray, root: np.ndarray,
+                           need_gradient: bool = True) -> tuple[float, np.ndarray | None, np.ndarray]:
         """E_pen, dE_pen/drotations (T, J, 4) and the pairs (T, Q) at (T, J, 4) rotations and (T, 3) root.
 
-        Correspondences are refreshed for these rotations; the gradient holds them fixed. Value and
+        Correspondences are refreshed for these rotations (a KD-tree per frame and query group); the
+        gradient holds them fixed (``need_gradient=False``: value and pairs only, gradient None). Value and
         gradient with respect to the joint transforms are computed in NumPy, then pulled back to the
         rotations through a reverse-mode CasADi function of forward kinematics.
         """
@@ -152,18 +166,8 @@ class PenetrationTerm:
         vs = self.character.vertices[self.all_ids]
         posed = _apply_columns(B, vs) + B[..., 9:]
         qslot = self._query_slot
-        pairs = np.empty((T, self.query.size), np.int64)
-        pslot = np.empty((T, self.query.size), np.int64)
-        for g, rs in enumerate(self._ref_slots):
-            qs = np.flatnonzero(self.query_group == g)
-            k = np.empty((T, qs.size), np.int64)
-            for a in range(0, T, 64):  # frame chunks: bounded memory on long clips
-                qp = posed[a:a + 64, qslot[qs]]  # (t, q, 3)
-                rp = posed[a:a + 64, rs]  # (t, r, 3)
-                d2 = np.einsum("trd,trd->tr", rp, rp)[:, None, :] - 2.0 * (qp @ rp.transpose(0, 2, 1))
-                k[a:a + 64] = np.argmin(d2, axis=2)  # |q|^2 is the same for every candidate
-            pslot[:, qs] = rs[k]
-            pairs[:, qs] = self.all_ids[rs[k]]
+        pslot = self._nearest_slots(posed)
+        pairs = self.all_ids[pslot]
         ti = np.arange(T)[:, None]
         pq = posed[:, qslot]
         pr = posed[ti, pslot]
@@ -175,6 +179,8 @@ class PenetrationTerm:
         depth = np.einsum("tqd,tqd->tq", diff, nh)
         scale = 1.0 / (T * self.query.size * self.height)
         value = float(np.sum(np.maximum(depth, 0.0)) * scale)
+        if not need_gradient:
+            return value, None, pairs
         gd = (depth > 0) * scale  # dE/ddepth (T, Q)
         g_pr = gd[..., None] * nh  # dE/dpr
         g_pq = -g_pr

@@ -1,0 +1,169 @@
+"""``--refine direct``: the projected-descent solver on the motion energy, over windows of a clip.
+
+Energy scales. The terms keep the report's formulas (``energy.terms``); the
+weights of ``EnergyConfig`` multiply each term in a natural unit so that
+the report's weights are usable as they are:
+
+- ``E_curv`` is divided by ``kappa(m0)``: our kappa is in m/s^2 (dt = 1/60
+  s), where any edit moves it by whole units; relative to ``m0`` a weight of
+  0.1 costs 0.1 per 100 % more curvature;
+- ``E_pen`` (mean penetration depth / height) is divided by 1 cm at 1.7 m,
+  i.e. it counts centimetres of mean depth;
+- ``E_init`` and ``E_smo`` are unit-free already; ``E_sem`` stays off (weight
+  0) until a semantic encoder exists, and the report says so.
+
+Direction: the negative gradient low-passed over time (Gaussian,
+``temporal_sigma_s``), a positive semi-definite preconditioner, so still a
+descent direction, but one that moves limbs smoothly instead of frame by
+frame (raw E_pen gradients are sparse over frames and raise E_curv at first
+order). Steps are scaled so that the largest quaternion change is the step
+size (``SolverConfig.normalise = "max"``).
+
+Clip length: clips of up to ``window_frames`` frames are solved whole; longer
+ones in windows of that length overlapping by ``overlap_frames``, each solved
+from the initial motion and cross-faded linearly (normalised quaternion
+blend) in the overlaps, so memory stays bounded by one window. The heading
+is restored by the pipeline (refinement runs in the canonical frame).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import weakref
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+from refm_opt import quaternion as quat
+from refm_opt.energy.config import EnergyConfig
+from refm_opt.energy.penetration_term import PenetrationTerm
+from refm_opt.energy.terms import kappa_numpy
+from refm_opt.errors import InputError
+from refm_opt.retarget.copy_init import RigPair
+from refm_opt.skeleton import Character, Motion
+from refm_opt.solver import EnergyProblem, SolverConfig, solve
+
+log = logging.getLogger(__name__)
+PEN_DEPTH_UNIT = 0.01 / 1.7  # E_pen unit: 1 cm of mean depth on a 1.7 m character (fraction of height)
+SEM_NOTE = "off: no semantic encoder yet (weight 0)"
+
+
+@dataclass(frozen=True)
+class DirectConfig:
+    """Settings of the direct refinement besides the energy weights."""
+
+    solver: SolverConfig = SolverConfig(normalise="max")
+    temporal_sigma_s: float = 10.0 / 60.0
+    window_frames: int = 240
+    overlap_frames: int = 40
+
+
+def smoothed_gradient(sigma_frames: float):
+    """A direction provider: the negative gradient low-passed over frames (Gaussian, ``sigma_frames``)."""
+    def provider(problem: EnergyProblem, rotations: np.ndarray, gradient: np.ndarray) -> np.ndarray:
+        if sigma_frames <= 0 or gradient.shape[0] < 2:
+            return -gradient
+        return -gaussian_filter1d(gradient, sigma_frames, axis=0, mode="nearest")
+    return provider
+
+
+_PEN_TERMS: "weakref.WeakKeyDictionary[Character, PenetrationTerm]" = weakref.WeakKeyDictionary()
+
+
+def penetration_term(pair: RigPair) -> PenetrationTerm | None:
+    """The target's E_pen term (built once per character), or None for a target without a mesh."""
+    ch = pair.target.character
+    if ch is None:
+        return None
+    if ch not in _PEN_TERMS:
+        _PEN_TERMS[ch] = PenetrationTerm(ch, pair.target.mapping)
+    return _PEN_TERMS[ch]
+
+
+def _windows(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
+    """Half-open frame windows covering ``range(T)``: one if ``T <= size``, else of ``size`` overlapping by ``overlap``."""
+    if T <= size:
+        return [(0, T)]
+    stride = size - overlap
+    starts = list(range(0, T - size, stride)) + [T - size]
+    return [(a, a + size) for a in starts]
+
+
+def _solve_window(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term):
+    curv_joints = tuple(int(j) for j in pair.target.mapping.to_rig if j >= 0)
+    kappa0 = kappa_numpy(pair.target.skeleton, motion.rotations, motion.root_translation, curv_joints, energy.dt, energy.eps)
+    weights = (energy.init, energy.smo, energy.curv / max(kappa0, 1e-9))
+    pen_weight = energy.pen / (PEN_DEPTH_UNIT * 1.7 / term.height) if term is not None else 0.0
+    problem = EnergyProblem(pair.target.skeleton, pair.target.mapping, motion, weights, config.solver.mask,
+                            energy.dt, energy.eps, term, pen_weight)
+    return solve(problem, smoothed_gradient(config.temporal_sigma_s * motion.fps), config.solver)
+
+
+def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = None,
+                  config: DirectConfig | None = None) -> tuple[Motion, dict]:
+    """Refine ``motion`` (on the target skeleton) by the direct solver; returns it and the report's ``energy``.
+
+    Returns
+    -------
+    motion : Motion with the same frames, root and non-editable joints as the input.
+    report : {"energy": {"history", "terms", "steps_accepted", "step_sizes", "stop_reason",
+              "timings_s", "weights", "windows", "sem", "pen"}}; with several windows the first
+              five are lists with one entry per window.
+    """
+    t0 = time.perf_counter()
+    energy = energy or EnergyConfig()
+    config = config or DirectConfig()
+    term = penetration_term(pair) if energy.pen > 0 else None
+    T = motion.num_frames
+    windows = _windows(T, config.window_frames, config.overlap_frames)
+    rot = motion.rotations.copy()
+    acc = np.zeros(motion.rotations.shape)
+    weight = np.zeros(T)
+    results = []
+    for a, b in windows:
+        part = motion.frames(a, b)
+        res = _solve_window(pair, part, energy, config, term)
+        results.append(res)
+        w = np.ones(b - a)
+        ramp = min(config.overlap_frames, b - a)
+        if a > 0:
+            w[:ramp] = np.linspace(0.0, 1.0, ramp + 2)[1:-1]
+        if b < T:
+            w[-ramp:] = np.minimum(w[-ramp:], np.linspace(1.0, 0.0, ramp + 2)[1:-1])
+        r = res.motion.rotations
+        # Align signs with the initial motion before blending (windows start from the same motion).
+        flip = np.sum(r * motion.rotations[a:b], axis=-1, keepdims=True) < 0
+        acc[a:b] += w[:, None, None] * np.where(flip, -r, r)
+        weight[a:b] += w
+    if len(windows) == 1:
+        rot = results[0].motion.rotations
+    else:  # blend only the joints a window changed: the others stay bit-identical
+        changed = np.zeros(motion.rotations.shape[1], bool)
+        for (a, b), res in zip(windows, results):
+            changed |= np.any(res.motion.rotations != motion.rotations[a:b], axis=(0, 2))
+        rot[:, changed] = quat.normalize(acc[:, changed] / weight[:, None, None])
+    out = Motion(rot, motion.root_translation, motion.fps, motion.joint_translations)
+    per_window = [{"history": r.energy_history, "terms": {"initial": r.term_history[0], "final": r.term_history[-1]},
+                   "steps_accepted": r.steps_accepted, "step_sizes": r.step_sizes, "stop_reason": r.stop_reason}
+                  for r in results]
+    # One window: its fields at the top level; several: a list per field, one entry per window.
+    report = per_window[0] if len(results) == 1 else {k: [w[k] for w in per_window] for k in per_window[0]}
+    report.update({
+        "windows": windows,
+        "weights": asdict(energy),
+        "sem": SEM_NOTE,
+        "pen": "vertex formulation" if term is not None else "off: the target has no mesh",
+        "timings_s": {"total": time.perf_counter() - t0,
+                      "energy_evaluations": sum(r.timings_s["energy_evaluations"] for r in results)},
+    })
+    return out, {"energy": report}
+
+
+def direct_config_with_steps(steps: int) -> DirectConfig:
+    """The default ``DirectConfig`` with at most ``steps`` solver steps."""
+    if steps < 0:
+        raise InputError(f"--steps must be >= 0, got {steps}")
+    base = DirectConfig()
+    return replace(base, solver=replace(base.solver, steps=steps))

@@ -1,0 +1,91 @@
+"""``--refine direct``: the solver in the pipeline, windows for long clips, the report's ``energy``, the CLI flags."""
+
+import json
+
+import numpy as np
+import pytest
+
+from refm_opt.cli import main
+from refm_opt.pipeline import RetargetOptions, retarget
+from refm_opt.refine_direct import DirectConfig, _windows, refine_direct
+from refm_opt.skeleton import Motion
+from refm_opt.solver import SolverConfig, editable_joints
+
+
+@pytest.fixture(scope="module")
+def copied(demo_clip, demo_target):
+    return retarget(demo_clip, demo_target, RetargetOptions(frames="0:40"))
+
+
+def _check_refined(pair, before: Motion, after: Motion):
+    editable = np.zeros(before.num_joints, bool)
+    editable[list(editable_joints(pair.target.skeleton, pair.target.mapping))] = True
+    assert np.array_equal(after.rotations[:, ~editable], before.rotations[:, ~editable])
+    assert np.array_equal(after.root_translation, before.root_translation)
+    np.testing.assert_allclose(np.linalg.norm(after.rotations, axis=-1), 1.0, atol=1e-12)
+
+
+def test_report_energy_and_monotone_history(copied):
+    pair, motion = copied.pair, copied.motion
+    out, report = refine_direct(pair, motion)
+    energy = report["energy"]
+    hist = energy["history"]
+    assert all(b <= a for a, b in zip(hist, hist[1:]))
+    assert energy["steps_accepted"] == len(hist) - 1 == len(energy["step_sizes"])
+    assert energy["stop_reason"] in ("max_steps", "no_improvement", "zero_direction")
+    assert set(energy["terms"]["initial"]) == {"init", "smo", "curv", "pen"}
+    assert energy["sem"].startswith("off") and energy["pen"] == "vertex formulation"
+    _check_refined(pair, motion, out)
+
+
+def test_windows_cover_long_clips():
+    assert _windows(1, 240, 40) == [(0, 1)]
+    assert _windows(240, 240, 40) == [(0, 240)]
+    w = _windows(2001, 240, 40)
+    assert w[0][0] == 0 and w[-1][1] == 2001
+    assert all(b - a == 240 for a, b in w)
+    assert all(nxt[0] < prev[1] for prev, nxt in zip(w, w[1:]))  # overlapping, no gaps
+
+
+def test_windowed_refinement_blends_and_keeps_masked_joints(copied):
+    pair, motion = copied.pair, copied.motion
+    config = DirectConfig(solver=SolverConfig(steps=2, normalise="max"), window_frames=16, overlap_frames=6)
+    out, report = refine_direct(pair, motion, config=config)
+    assert len(report["energy"]["windows"]) >= 3
+    assert len(report["energy"]["history"]) == len(report["energy"]["windows"])
+    _check_refined(pair, motion, out)
+
+
+@pytest.mark.parametrize("frames", ["0:1", "0:2"])
+def test_tiny_clips(demo_clip, demo_target, frames):
+    result = retarget(demo_clip, demo_target, RetargetOptions(frames=frames, refine="direct"))
+    assert result.motion.num_frames == int(frames.split(":")[1])
+    assert np.isfinite(result.motion.rotations).all()
+
+
+def test_cli_refine_direct_with_steps_and_config(tmp_path, demo_paths):
+    clip, character = demo_paths
+    config = tmp_path / "energy.toml"
+    config.write_text("[energy]\npen = 4.0\ncurv = 0.2\n")
+    out, rep = tmp_path / "out.bvh", tmp_path / "rep.json"
+    code = main(["retarget", str(clip), "--target", str(character), "-o", str(out), "--frames", "0:30",
+                 "--refine", "direct", "--steps", "2", "--config", str(config), "--report", str(rep)])
+    assert code == 0 and out.is_file()
+    report = json.loads(rep.read_text())
+    assert report["refine"] == "direct"
+    assert report["energy"]["weights"]["pen"] == 4.0 and report["energy"]["steps_accepted"] <= 2
+    assert {"init", "final"} <= set(report["metrics"])
+
+
+def test_cli_rejects_bad_config_and_steps(tmp_path, demo_paths, capsys):
+    clip, character = demo_paths
+    config = tmp_path / "bad.toml"
+    config.write_text("[energy]\npenn = 1.0\n")
+    out = tmp_path / "out.bvh"
+    code = main(["retarget", str(clip), "--target", str(character), "-o", str(out), "--refine", "direct",
+                 "--config", str(config)])
+    assert code == 2 and not out.exists()
+    assert "bad.toml" in capsys.readouterr().err
+    code = main(["retarget", str(clip), "--target", str(character), "-o", str(out), "--refine", "direct",
+                 "--steps", "-1"])
+    assert code == 2 and not out.exists()
