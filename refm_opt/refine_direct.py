@@ -12,6 +12,10 @@ the report's weights are usable as they are:
 - ``E_init`` and ``E_smo`` are unit-free already; ``E_sem`` stays off (weight
   0) until a semantic encoder exists, and the report says so.
 
+E_pen is sampled at ``pen_rate`` frames per second (every third frame of a
+60 fps clip): penetration changes slowly next to the temporal smoothing of
+the direction, and E_pen is most of the cost.
+
 Direction: the negative gradient low-passed over time (Gaussian,
 ``temporal_sigma_s``), a positive semi-definite preconditioner, so still a
 descent direction, but one that moves limbs smoothly instead of frame by
@@ -39,6 +43,7 @@ from scipy.ndimage import gaussian_filter1d
 from refm_opt import quaternion as quat
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.energy.penetration_term import PenetrationTerm
+from refm_opt.energy.sphere_term import SpherePenetrationTerm
 from refm_opt.energy.terms import kappa_numpy
 from refm_opt.errors import InputError
 from refm_opt.retarget.copy_init import RigPair
@@ -55,7 +60,10 @@ class DirectConfig:
     """Settings of the direct refinement besides the energy weights."""
 
     solver: SolverConfig = SolverConfig(normalise="max")
+    pen_formulation: str = "vertices"  # "vertices" (the STaR vertex formulation) or "spheres" (sphere proxies)
+    pen_samples: tuple[int, int] = (400, 3000)  # vertex formulation: query samples, reference pool
     temporal_sigma_s: float = 10.0 / 60.0
+    pen_rate: float = 20.0  # frames per second at which E_pen samples the clip (stride = round(fps / pen_rate))
     window_frames: int = 240
     overlap_frames: int = 40
 
@@ -69,17 +77,25 @@ def smoothed_gradient(sigma_frames: float):
     return provider
 
 
-_PEN_TERMS: "weakref.WeakKeyDictionary[Character, PenetrationTerm]" = weakref.WeakKeyDictionary()
+PEN_FORMULATIONS = {"spheres": SpherePenetrationTerm, "vertices": PenetrationTerm}
+_PEN_TERMS: "weakref.WeakKeyDictionary[Character, dict]" = weakref.WeakKeyDictionary()
 
 
-def penetration_term(pair: RigPair) -> PenetrationTerm | None:
-    """The target's E_pen term (built once per character), or None for a target without a mesh."""
+def penetration_term(pair: RigPair, formulation: str = "vertices", samples: tuple[int, int] = (400, 3000)):
+    """The target's E_pen term (built once per character, formulation and sample counts), or None without a mesh."""
+    if formulation not in PEN_FORMULATIONS:
+        raise InputError(f"unknown E_pen formulation {formulation!r}; known: {', '.join(PEN_FORMULATIONS)}")
     ch = pair.target.character
     if ch is None:
         return None
-    if ch not in _PEN_TERMS:
-        _PEN_TERMS[ch] = PenetrationTerm(ch, pair.target.mapping)
-    return _PEN_TERMS[ch]
+    terms = _PEN_TERMS.setdefault(ch, {})
+    key = (formulation, samples if formulation == "vertices" else None)
+    if key not in terms:
+        if formulation == "vertices":
+            terms[key] = PenetrationTerm(ch, pair.target.mapping, n_query=samples[0], n_reference=samples[1])
+        else:
+            terms[key] = SpherePenetrationTerm(ch, pair.target.mapping)
+    return terms[key]
 
 
 def _windows(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
@@ -96,8 +112,9 @@ def _solve_window(pair: RigPair, motion: Motion, energy: EnergyConfig, config: D
     kappa0 = kappa_numpy(pair.target.skeleton, motion.rotations, motion.root_translation, curv_joints, energy.dt, energy.eps)
     weights = (energy.init, energy.smo, energy.curv / max(kappa0, 1e-9))
     pen_weight = energy.pen / (PEN_DEPTH_UNIT * 1.7 / term.height) if term is not None else 0.0
+    stride = max(1, int(round(motion.fps / config.pen_rate)))
     problem = EnergyProblem(pair.target.skeleton, pair.target.mapping, motion, weights, config.solver.mask,
-                            energy.dt, energy.eps, term, pen_weight)
+                            energy.dt, energy.eps, term, pen_weight, stride)
     return solve(problem, smoothed_gradient(config.temporal_sigma_s * motion.fps), config.solver)
 
 
@@ -115,7 +132,7 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     t0 = time.perf_counter()
     energy = energy or EnergyConfig()
     config = config or DirectConfig()
-    term = penetration_term(pair) if energy.pen > 0 else None
+    term = penetration_term(pair, config.pen_formulation, config.pen_samples) if energy.pen > 0 else None
     T = motion.num_frames
     windows = _windows(T, config.window_frames, config.overlap_frames)
     rot = motion.rotations.copy()
@@ -154,7 +171,7 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
         "windows": windows,
         "weights": asdict(energy),
         "sem": SEM_NOTE,
-        "pen": "vertex formulation" if term is not None else "off: the target has no mesh",
+        "pen": config.pen_formulation if term is not None else "off: the target has no mesh",
         "timings_s": {"total": time.perf_counter() - t0,
                       "energy_evaluations": sum(r.timings_s["energy_evaluations"] for r in results)},
     })

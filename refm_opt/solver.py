@@ -60,12 +60,14 @@ class EnergyProblem:
     initial : Motion ``m0`` (T frames).
     weights : (init, smo, curv) weights.
     mask : editable joint set (see ``editable_joints``).
-    pen_term : ``energy.penetration_term.PenetrationTerm`` of the target (optional), weighted by ``pen_weight``.
+    pen_term : an E_pen term of the target (``energy.penetration_term`` or ``energy.sphere_term``; optional),
+        weighted by ``pen_weight``.
+    pen_stride : E_pen is the mean over every ``pen_stride``-th frame (from frame 0); its gradient is zero elsewhere.
     """
 
     def __init__(self, skeleton: Skeleton, mapping: RigMapping, initial: Motion,
                  weights: tuple[float, float, float] = (0.1, 0.1, 0.1), mask: str = "core22_limbs",
-                 dt: float = 1.0 / 60.0, eps: float = 1e-8, pen_term=None, pen_weight: float = 0.0):
+                 dt: float = 1.0 / 60.0, eps: float = 1e-8, pen_term=None, pen_weight: float = 0.0, pen_stride: int = 1):
         self.skeleton = skeleton
         self.initial = initial
         self.editable = editable_joints(skeleton, mapping, mask)
@@ -81,6 +83,7 @@ class EnergyProblem:
         self._R = initial.root_translation.T
         self.pen_term = pen_term if pen_weight > 0 else None
         self.pen_weight = pen_weight
+        self.pen_stride = max(1, int(pen_stride))
         self._Q0 = clip_matrix(self.rot0)
 
     def evaluate(self, rotations: np.ndarray, need_gradient: bool = True) -> tuple[float, dict, np.ndarray | None]:
@@ -94,10 +97,16 @@ class EnergyProblem:
         grad = np.array(out[5]).T.reshape(T, J, 4)
         total = float(out[0])
         if self.pen_term is not None:
-            pen, pen_grad, _ = self.pen_term.value_and_gradient(rotations, self.initial.root_translation, need_gradient)
+            k = self.pen_stride
+            pen, pen_grad, _ = self.pen_term.value_and_gradient(rotations[::k], self.initial.root_translation[::k],
+                                                                need_gradient)
             terms["pen"] = pen
             total += self.pen_weight * pen
-            grad = grad + self.pen_weight * pen_grad if need_gradient else None
+            if need_gradient:
+                grad = grad.copy()
+                grad[::k] += self.pen_weight * pen_grad
+            else:
+                grad = None
         return total, terms, grad
 
     def project(self, rotations: np.ndarray) -> np.ndarray:

@@ -62,3 +62,31 @@ def test_fast_value_and_gradient_match_the_symbolic_function(capsules):
     np.testing.assert_allclose(grad, np.array(sym_grad).T.reshape(grad.shape), rtol=1e-6, atol=1e-12)
     # Pairs may differ from the KD-tree's only between equidistant vertices: same value.
     assert term.value_numpy(rot, root, term.correspondences(rot, root)) == pytest.approx(value, rel=1e-9)
+
+
+def test_sphere_term_value_gradient_and_rest_pose(demo_target, demo_clip):
+    from refm_opt.energy.sphere_term import SpherePenetrationTerm
+    from refm_opt.pipeline import RetargetOptions, retarget
+
+    result = retarget(demo_clip, demo_target, RetargetOptions(frames="0:6"))
+    term = SpherePenetrationTerm(demo_target.character, result.pair.target.mapping)
+    s = term.spheres
+    assert len(s.radii) > 40 and np.all(s.radii > 0) and len(term.pairs) > 100
+    sk = demo_target.skeleton
+    rest_rot = np.broadcast_to(sk.rest_rotations, (1, sk.num_joints, 4)).copy()
+    assert term.value_numpy(rest_rot, sk.offsets[:1]) == 0.0  # pairs overlapping at rest are left out
+    # Swing the left arm about the vertical through the chest: overlap appears and grows.
+    m = result.pair.target.mapping
+    arm = m.rig_index("LeftArm")
+    axis = quat.rotate(quat.conjugate(sk.rest_world[1][sk.parents[arm]]), np.array([0.0, 1.0, 0.0]))
+    rot = np.broadcast_to(sk.rest_rotations, (3, sk.num_joints, 4)).copy()
+    for t, a in enumerate([0.0, -2.0, -3.0]):
+        rot[t, arm] = quat.multiply(quat.from_axis_angle(axis, a), rot[t, arm])
+    root = np.tile(sk.offsets[0], (3, 1))
+    value, grad, active = term.value_and_gradient(rot, root)
+    assert value == pytest.approx(term.value_numpy(rot, root), rel=1e-9)
+    assert value > 0 and active[0].sum() == 0 and active[2].sum() > active[1].sum() > 0
+    rng = np.random.default_rng(3)
+    d = quat.tangent_project(rng.normal(size=rot.shape), rot) * 1e-6
+    fd = (term.value_numpy(rot + d, root) - term.value_numpy(rot - d, root)) / 2
+    assert np.sum(grad * d) == pytest.approx(fd, rel=1e-4, abs=1e-12)

@@ -34,7 +34,7 @@ def test_report_energy_and_monotone_history(copied):
     assert energy["steps_accepted"] == len(hist) - 1 == len(energy["step_sizes"])
     assert energy["stop_reason"] in ("max_steps", "no_improvement", "zero_direction")
     assert set(energy["terms"]["initial"]) == {"init", "smo", "curv", "pen"}
-    assert energy["sem"].startswith("off") and energy["pen"] == "vertex formulation"
+    assert energy["sem"].startswith("off") and energy["pen"] == "vertices"
     _check_refined(pair, motion, out)
 
 
@@ -89,3 +89,34 @@ def test_cli_rejects_bad_config_and_steps(tmp_path, demo_paths, capsys):
     code = main(["retarget", str(clip), "--target", str(character), "-o", str(out), "--refine", "direct",
                  "--steps", "-1"])
     assert code == 2 and not out.exists()
+
+
+def test_sphere_formulation_runs_and_reports(copied):
+    pair, motion = copied.pair, copied.motion
+    out, report = refine_direct(pair, motion, config=DirectConfig(pen_formulation="spheres"))
+    assert report["energy"]["pen"] == "spheres"
+    _check_refined(pair, motion, out)
+
+
+def test_penetrating_pose_gets_pen_reduced(demo_clip, demo_target):
+    """Arms swung through the chest for a second: refinement lowers the metric's Pen."""
+    from evaluation.penetration import PenetrationMetric
+    from refm_opt import quaternion as quat
+
+    result = retarget(demo_clip, demo_target, RetargetOptions(frames="0:60"))
+    sk, m = demo_target.skeleton, result.pair.target.mapping
+    rot = result.motion.rotations.copy()
+    for side, sign in (("Left", -1.0), ("Right", 1.0)):
+        arm = m.rig_index(side + "Arm")
+        world_parent = sk.rest_world[1][sk.parents[arm]]
+        axis = quat.rotate(quat.conjugate(world_parent), np.array([0.0, 1.0, 0.0]))
+        swing = quat.from_axis_angle(np.broadcast_to(axis, (60, 3)), sign * 1.4 * np.sin(np.linspace(0, np.pi, 60)))
+        rot[:, arm] = quat.multiply(swing, rot[:, arm])
+    bent = Motion(rot, result.motion.root_translation, result.motion.fps)
+    metric = PenetrationMetric(demo_target.character, m)
+    before = metric.evaluate(bent)
+    out, report = refine_direct(result.pair, bent)
+    after = metric.evaluate(out)
+    print("Pen strict before / after:", before.pen_strict, after.pen_strict, report["energy"]["step_sizes"])
+    assert report["energy"]["steps_accepted"] >= 1
+    assert after.pen_strict < 0.9 * before.pen_strict

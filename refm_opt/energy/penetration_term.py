@@ -27,28 +27,7 @@ from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character
 from refm_opt.skinning import BlendSkinner, dense_weight_rows, vertex_normals
-from refm_opt.energy.symbolic import fk_symbolic, qmul, qrotate
-from refm_opt.energy.terms import clip_matrix
-
-def _joint_transforms(sk, q, root):
-    """(J, 12) SX: rest-to-posed transform of each joint, R column-major then t."""
-    J = sk.num_joints
-    rest_pos, rest_rot = sk.rest_world
-    pos, rot = fk_symbolic(sk, q, root)
-    cols = []
-    for j in range(J):
-        conj = ca.DM([rest_rot[j, 0], -rest_rot[j, 1], -rest_rot[j, 2], -rest_rot[j, 3]])
-        d = qmul(rot[j], conj)
-        R = ca.horzcat(*[qrotate(d, ca.DM(e)) for e in np.eye(3)])
-        t = pos[j] - ca.mtimes(R, ca.DM(rest_pos[j]))
-        cols.append(ca.vertcat(ca.reshape(R, 9, 1), t))
-    return ca.horzcat(*cols).T
-
-
-def _apply_columns(B: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``R @ v`` for blended transforms B (..., 12) (R column-major in B[..., :9]) and vectors v (..., 3)."""
-    return B[..., 0:3] * v[..., 0:1] + B[..., 3:6] * v[..., 1:2] + B[..., 6:9] * v[..., 2:3]
-
+from refm_opt.energy.joint_transforms import JointTransformMap, apply_columns, joint_transforms_symbolic
 
 class PenetrationTerm:
     """E_pen of one character (see module notes): samples, CasADi function, NumPy twin."""
@@ -91,8 +70,7 @@ class PenetrationTerm:
         self._query_slot = np.searchsorted(self.all_ids, self.query)
         self._ref_slots = [np.searchsorted(self.all_ids, ref) for ref in self.references]
         self._function = None  # (T, symbolic E_pen) built once per clip length
-        self._fka = None
-        self._mapped_cache: dict[int, tuple[ca.Function, ca.Function]] = {}
+        self.transform_map = JointTransformMap(character.skeleton)
 
     def correspondences(self, rotations: np.ndarray, root: np.ndarray) -> np.ndarray:
         """Nearest reference vertex id (T, Q) of every query sample, posed by (T, J, 4) rotations and (T, 3) root."""
@@ -119,22 +97,6 @@ class PenetrationTerm:
         depth = np.einsum("tqd,tqd->tq", r - q, n)
         return float(np.mean(np.maximum(depth, 0.0)) / self.height)
 
-    def _mapped(self, T: int) -> tuple[ca.Function, ca.Function]:
-        """The transform function and its reverse mode, mapped over T frames (built once per T)."""
-        if T not in self._mapped_cache:
-            f = self.transforms_function()
-            self._mapped_cache[T] = (f.map(T), f.reverse(1).map(T))
-        return self._mapped_cache[T]
-
-    def transforms_function(self) -> ca.Function:
-        """``fkA(q[4J], root[3]) -> A[J, 12]``: each joint's rest-to-posed transform (R column-major, then t)."""
-        if self._fka is None:
-            sk = self.character.skeleton
-            J = sk.num_joints
-            q, root = ca.SX.sym("q", 4 * J), ca.SX.sym("root", 3)
-            self._fka = ca.Function("fkA", [q, root], [_joint_transforms(sk, q, root)], ["q", "root"], ["A"])
-        return self._fka
-
     def _nearest_slots(self, posed: np.ndarray) -> np.ndarray:
         """(T, Q) sample slot of each query's nearest reference, for posed samples (T, S, 3): a KD-tree per frame and group."""
         T = posed.shape[0]
@@ -157,14 +119,12 @@ class PenetrationTerm:
         rotations through a reverse-mode CasADi function of forward kinematics.
         """
         T, J = rotations.shape[:2]
-        fka, rev = self._mapped(T)
-        Q, R = clip_matrix(rotations), root.T
-        A = np.array(fka(Q, R)).reshape(J, T, 12).transpose(1, 0, 2)  # mapped output is (J, 12 T) -> (T, J, 12)
+        A = self.transform_map.transforms(rotations, root)
         W = self.weights  # (S, J) for the sampled vertices (self.all_ids)
         # Blended transforms of the samples (T, S, 12), one GEMM; R column-major, so R v = sum_b R[:, b] v_b.
         B = (W @ A.transpose(1, 0, 2).reshape(J, T * 12)).reshape(-1, T, 12).transpose(1, 0, 2)
         vs = self.character.vertices[self.all_ids]
-        posed = _apply_columns(B, vs) + B[..., 9:]
+        posed = apply_columns(B, vs) + B[..., 9:]
         qslot = self._query_slot
         pslot = self._nearest_slots(posed)
         pairs = self.all_ids[pslot]
@@ -172,7 +132,7 @@ class PenetrationTerm:
         pq = posed[:, qslot]
         pr = posed[ti, pslot]
         nrest = self.rest_normals[self.all_ids][pslot]  # (T, Q, 3)
-        n = _apply_columns(B[ti, pslot], nrest)
+        n = apply_columns(B[ti, pslot], nrest)
         nlen = np.linalg.norm(n, axis=-1, keepdims=True)
         nh = n / np.maximum(nlen, 1e-12)
         diff = pr - pq
@@ -199,9 +159,7 @@ class PenetrationTerm:
         add(np.broadcast_to(qslot, (T, qslot.size)), g_pq, np.broadcast_to(vs[qslot], pq.shape))
         add(pslot, g_pr, vs[pslot], g_n, nrest)
         gA = (W.T @ gB.reshape(T, S, 12).transpose(1, 0, 2).reshape(S, T * 12)).reshape(J, T, 12).transpose(1, 0, 2)
-        adj = rev(Q, R, np.zeros((J, 12 * T)), gA.transpose(1, 0, 2).reshape(J, 12 * T))
-        grad = np.array(adj[0]).T.reshape(T, J, 4)
-        return value, grad, pairs
+        return value, self.transform_map.pullback(rotations, root, gA), pairs
 
     def function(self, T: int) -> ca.Function:
         """``E_pen(Q (4J, T), R (3, T), Wr (Q, J*T), vr (3Q, T), nr (3Q, T)) -> value`` with the pairs as inputs.
@@ -219,7 +177,7 @@ class PenetrationTerm:
         wr = ca.SX.sym("wr", Qn, J)
         vr = ca.SX.sym("vr", 3 * Qn)
         nr = ca.SX.sym("nr", 3 * Qn)
-        A = _joint_transforms(sk, q, root)  # (J, 12)
+        A = joint_transforms_symbolic(sk, q, root)  # (J, 12)
         wq = ca.DM(self.weights[self._query_slot])
         vq = self.character.vertices[self.query]
         Bq, Br = ca.mtimes(wq, A), ca.mtimes(wr, A)  # (Q, 12)
