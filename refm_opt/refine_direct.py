@@ -107,15 +107,25 @@ def _windows(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
     return [(a, a + size) for a in starts]
 
 
-def _solve_window(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term):
+def direct_problem(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term) -> EnergyProblem:
+    """The energy of ``motion`` on the target with the scales of the module notes (``term``: E_pen or None)."""
     curv_joints = tuple(int(j) for j in pair.target.mapping.to_rig if j >= 0)
     kappa0 = kappa_numpy(pair.target.skeleton, motion.rotations, motion.root_translation, curv_joints, energy.dt, energy.eps)
     weights = (energy.init, energy.smo, energy.curv / max(kappa0, 1e-9))
     pen_weight = energy.pen / (PEN_DEPTH_UNIT * 1.7 / term.height) if term is not None else 0.0
     stride = max(1, int(round(motion.fps / config.pen_rate)))
-    problem = EnergyProblem(pair.target.skeleton, pair.target.mapping, motion, weights, config.solver.mask,
-                            energy.dt, energy.eps, term, pen_weight, stride)
-    return solve(problem, smoothed_gradient(config.temporal_sigma_s * motion.fps), config.solver)
+    return EnergyProblem(pair.target.skeleton, pair.target.mapping, motion, weights, config.solver.mask,
+                         energy.dt, energy.eps, term, pen_weight, stride)
+
+
+def direction_provider(motion: Motion, config: DirectConfig):
+    """The smoothed-gradient provider of ``config`` at the clip's frame rate."""
+    return smoothed_gradient(config.temporal_sigma_s * motion.fps)
+
+
+def _solve_window(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term):
+    problem = direct_problem(pair, motion, energy, config, term)
+    return solve(problem, direction_provider(motion, config), config.solver)
 
 
 def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = None,

@@ -84,6 +84,7 @@ class EnergyProblem:
         self.pen_term = pen_term if pen_weight > 0 else None
         self.pen_weight = pen_weight
         self.pen_stride = max(1, int(pen_stride))
+        self.timings = {"energy_s": 0.0, "pen_s": 0.0}  # accumulated evaluation time of the CasADi terms and E_pen
         self._Q0 = clip_matrix(self.rot0)
 
     def evaluate(self, rotations: np.ndarray, need_gradient: bool = True) -> tuple[float, dict, np.ndarray | None]:
@@ -91,11 +92,14 @@ class EnergyProblem:
 
         ``need_gradient=False`` skips the E_pen gradient (line-search candidates) and returns None for it.
         """
+        t0 = time.perf_counter()
         out = self.function(clip_matrix(rotations), self._R, self._Q0, self.kappa0, self.weights)
         terms = dict(zip(TERM_NAMES, (float(out[1]), float(out[2]), float(out[3]))))
         T, J = rotations.shape[:2]
         grad = np.array(out[5]).T.reshape(T, J, 4)
         total = float(out[0])
+        t1 = time.perf_counter()
+        self.timings["energy_s"] += t1 - t0
         if self.pen_term is not None:
             k = self.pen_stride
             pen, pen_grad, _ = self.pen_term.value_and_gradient(rotations[::k], self.initial.root_translation[::k],
@@ -107,6 +111,7 @@ class EnergyProblem:
                 grad[::k] += self.pen_weight * pen_grad
             else:
                 grad = None
+            self.timings["pen_s"] += time.perf_counter() - t1
         return total, terms, grad
 
     def project(self, rotations: np.ndarray) -> np.ndarray:
@@ -152,6 +157,7 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
     energies, term_hist, accepted = [energy], [terms], []
     reason = "max_steps"
     n_evals = 1
+    line_search = 0.0
     for _ in range(config.steps):
         d = provider(problem, rot, grad)
         d = quat.tangent_project(d, rot)
@@ -163,6 +169,7 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
             break
         d /= scale
         best = (energy, terms, rot, 0.0)
+        t_search = time.perf_counter()
         for a in config.step_sizes:
             if a == 0.0:
                 continue
@@ -171,6 +178,7 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
             n_evals += 1
             if e < best[0]:
                 best = (e, t, cand, a)
+        line_search += time.perf_counter() - t_search
         if best[3] == 0.0:
             reason = "no_improvement"
             break
@@ -183,4 +191,50 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
     m0 = problem.initial
     motion = Motion(rot, m0.root_translation, m0.fps, m0.joint_translations)
     return SolveResult(motion, energies, term_hist, accepted, reason,
-                       {"total": time.perf_counter() - t0, "energy_evaluations": n_evals})
+                       {"total": time.perf_counter() - t0, "energy_evaluations": n_evals, "line_search": line_search})
+
+
+LONG_STEP_SIZES = (0.0, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001)
+
+
+def solve_converged(problem: EnergyProblem, provider: DirectionProvider = gradient_direction,
+                    max_steps: int = 100, lbfgs_iterations: int = 100) -> SolveResult:
+    """The lowest energy we can reach, as the reference for how far the K-step solve gets.
+
+    Two stages on the same energy: the projected descent with up to ``max_steps`` steps and finer step
+    sizes (``LONG_STEP_SIZES``), then L-BFGS from there with the editable quaternions parametrised as
+    ``q = u / |u|`` (unconstrained; dE/du is the tangent projection of dE/dq over |u|). E_pen's
+    correspondences are refreshed at every evaluation, so the energy is only piecewise smooth: L-BFGS
+    stops where its line search can no longer descend. Returns the better of the two stages.
+    """
+    from scipy.optimize import minimize
+
+    t0 = time.perf_counter()
+    long = solve(problem, provider, SolverConfig(steps=max_steps, step_sizes=LONG_STEP_SIZES, normalise="max"))
+    mask = problem.mask
+    base = long.motion.rotations
+    shape = base[:, mask].shape
+    best = {"energy": long.energy_history[-1], "rotations": base, "terms": long.term_history[-1]}
+    evaluations = [0]
+
+    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+        u = x.reshape(shape)
+        rot = base.copy()
+        rot[:, mask] = quat.normalize(u)
+        e, t, g = problem.evaluate(rot)
+        evaluations[0] += 1
+        if e < best["energy"]:
+            best.update(energy=e, rotations=rot, terms=t)
+        q, gq = rot[:, mask], g[:, mask]
+        gu = (gq - np.sum(gq * q, axis=-1, keepdims=True) * q) / np.linalg.norm(u, axis=-1, keepdims=True)
+        return e, gu.ravel()
+
+    res = minimize(fun, base[:, mask].ravel(), jac=True, method="L-BFGS-B",
+                   options={"maxiter": lbfgs_iterations, "ftol": 1e-12, "gtol": 1e-12})
+    m0 = problem.initial
+    motion = Motion(best["rotations"], m0.root_translation, m0.fps, m0.joint_translations)
+    history = long.energy_history + ([best["energy"]] if best["energy"] < long.energy_history[-1] else [])
+    return SolveResult(motion, history, long.term_history + [best["terms"]], long.step_sizes,
+                       f"descent: {long.stop_reason}; L-BFGS: {res.message}",
+                       {"total": time.perf_counter() - t0,
+                        "energy_evaluations": long.timings_s["energy_evaluations"] + evaluations[0]})

@@ -18,6 +18,8 @@ gradient treats them as fixed (an ICP-style linearisation).
 
 from __future__ import annotations
 
+import time
+
 import casadi as ca
 import numpy as np
 from scipy.spatial import cKDTree
@@ -71,6 +73,7 @@ class PenetrationTerm:
         self._ref_slots = [np.searchsorted(self.all_ids, ref) for ref in self.references]
         self._function = None  # (T, symbolic E_pen) built once per clip length
         self.transform_map = JointTransformMap(character.skeleton)
+        self.neighbour_time_s = 0.0  # accumulated correspondence search time
 
     def correspondences(self, rotations: np.ndarray, root: np.ndarray) -> np.ndarray:
         """Nearest reference vertex id (T, Q) of every query sample, posed by (T, J, 4) rotations and (T, 3) root."""
@@ -99,6 +102,7 @@ class PenetrationTerm:
 
     def _nearest_slots(self, posed: np.ndarray) -> np.ndarray:
         """(T, Q) sample slot of each query's nearest reference, for posed samples (T, S, 3): a KD-tree per frame and group."""
+        t0 = time.perf_counter()
         T = posed.shape[0]
         pslot = np.empty((T, self.query.size), np.int64)
         for g, rs in enumerate(self._ref_slots):
@@ -107,6 +111,7 @@ class PenetrationTerm:
             for t in range(T):
                 _, k = cKDTree(posed[t, rs], balanced_tree=False, compact_nodes=False).query(posed[t, qslot])
                 pslot[t, qs] = rs[k]
+        self.neighbour_time_s += time.perf_counter() - t0
         return pslot
 
     def value_and_gradient(self, rotations: np.ndarray, root: np.ndarray,

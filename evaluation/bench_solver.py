@@ -1,0 +1,127 @@
+"""Benchmark: the K-step direct solve per clip window, copy vs direct with each E_pen formulation.
+
+For every (clip, preset) pair: the clip at 60 fps, frames ``--start`` to
+``--start + --frames``, retargeted by ``--init``; then the direct solve with
+each E_pen formulation. Prints one JSON line per solve and a table: time per
+solve with its breakdown (build, CasADi energy, E_pen, neighbour search,
+line search), Pen, Pen strict and Curv before and after, and, with
+``--converged N``, the gap to the lowest energy found by ``solve_converged``
+on the first N pairs. Usage::
+
+    python -m evaluation.bench_solver [--data DIR] [--clips 8] [--presets average,heavy] [--frames 60]
+        [--formulations vertices,spheres] [--mask core22_limbs] [--converged 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from evaluation.data_paths import character_files, shared_clips, shared_data
+from evaluation.metrics import MotionEvaluator
+from refm_opt.energy.config import EnergyConfig
+from refm_opt.io.loaders import load_clip, load_target
+from refm_opt.pipeline import RetargetOptions, retarget
+from refm_opt.refine_direct import DirectConfig, direct_problem, direction_provider, penetration_term
+from refm_opt.solver import solve, solve_converged
+
+
+def _spread(items: list, n: int) -> list:
+    """``n`` items evenly spread over the list (all if fewer)."""
+    if n >= len(items):
+        return items
+    return [items[int(i)] for i in np.linspace(0, len(items) - 1, n)]
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data")
+    ap.add_argument("--clips", type=int, default=8, help="clips spread over the shared set")
+    ap.add_argument("--presets", default="average,heavy,slim_tall,toddler")
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--start", type=int, default=60, help="first frame (at 60 fps)")
+    ap.add_argument("--init", default="copy")
+    ap.add_argument("--formulations", default="vertices,spheres")
+    ap.add_argument("--mask", default="core22_limbs")
+    ap.add_argument("--converged", type=int, default=0, help="converged reference on the first N pairs")
+    ap.add_argument("-o", "--output", help="JSON lines file (default: print only)")
+    args = ap.parse_args(argv)
+    data = shared_data(args.data)
+    clips = _spread(shared_clips(data), args.clips)
+    out_dir = Path(args.output).parent if args.output else Path(".")
+    chars = character_files(data, out_dir / "characters")
+    energy = EnergyConfig()
+    base = DirectConfig()
+    rows = []
+    pairs = [(c, p) for c in clips for p in args.presets.split(",")]
+    targets = {p: load_target(chars[p]) for p in args.presets.split(",")}
+    evaluators: dict[str, MotionEvaluator] = {}
+    for n, (clip_path, preset) in enumerate(tqdm(pairs, desc="pairs", unit="pair")):
+        target = targets[preset]
+        result = retarget(load_clip(clip_path), target, RetargetOptions(init=args.init, fps=60.0))
+        start = max(0, min(args.start, result.motion.num_frames - args.frames))
+        motion = result.motion.frames(start, start + args.frames)
+        pair = result.pair
+        if preset not in evaluators:
+            evaluators[preset] = MotionEvaluator(target.character, pair.target.mapping)
+        ev = evaluators[preset]
+        before = ev.evaluate(motion)
+        for formulation in args.formulations.split(","):
+            config = replace(base, pen_formulation=formulation, solver=replace(base.solver, mask=args.mask))
+            t = time.perf_counter()
+            term = penetration_term(pair, formulation)
+            term_build = time.perf_counter() - t
+            t = time.perf_counter()
+            problem = direct_problem(pair, motion, energy, config, term)
+            build = time.perf_counter() - t
+            n0 = getattr(term, "neighbour_time_s", 0.0)
+            res = solve(problem, direction_provider(motion, config), config.solver)
+            after = ev.evaluate(res.motion)
+            row = {"clip": Path(clip_path).name, "preset": preset, "formulation": formulation, "frames": motion.num_frames,
+                   "mask": args.mask, "term_build_s": term_build, "build_s": build, "solve_s": res.timings_s["total"],
+                   "energy_s": problem.timings["energy_s"], "pen_s": problem.timings["pen_s"],
+                   "neighbours_s": getattr(term, "neighbour_time_s", 0.0) - n0,
+                   "line_search_s": res.timings_s["line_search"], "evaluations": res.timings_s["energy_evaluations"],
+                   "steps": res.step_sizes, "energy": [res.energy_history[0], res.energy_history[-1]]}
+            for k in ("pen", "pen_strict", "curv", "foot_skate"):
+                row[k] = [before[k], after[k]]
+            if n < args.converged:
+                ref = solve_converged(direct_problem(pair, motion, energy, config, term), direction_provider(motion, config))
+                row["converged_energy"] = ref.energy_history[-1]
+                row["converged_s"] = ref.timings_s["total"]
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    if args.output:
+        Path(args.output).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    _table(rows)
+
+
+def _table(rows: list[dict]) -> None:
+    def rel(v):
+        return 100.0 * (np.mean([r[1] for r in v]) / max(np.mean([r[0] for r in v]), 1e-12) - 1.0)
+
+    print(f"\n{'formulation':12s} {'n':>3s} {'solve s':>8s} {'median':>7s} {'build':>6s} {'CasADi':>7s} {'E_pen':>6s} "
+          f"{'neighb.':>7s} {'search':>7s} {'Pen':>7s} {'strict':>7s} {'Curv':>7s} {'gap to conv.':>12s}")
+    for f in sorted({r["formulation"] for r in rows}):
+        sel = [r for r in rows if r["formulation"] == f]
+        mean = lambda k, sel=sel: statistics.mean(r[k] for r in sel)  # noqa: E731
+        gaps = [(r["energy"][1] - r["converged_energy"]) / max(r["energy"][0] - r["converged_energy"], 1e-12)
+                for r in sel if "converged_energy" in r]
+        gap = f"{100 * statistics.mean(gaps):11.0f}%" if gaps else f"{'-':>12s}"
+        print(f"{f:12s} {len(sel):3d} {mean('solve_s'):8.3f} {statistics.median(r['solve_s'] for r in sel):7.3f} "
+              f"{mean('build_s'):6.3f} {mean('energy_s'):7.3f} {mean('pen_s'):6.3f} {mean('neighbours_s'):7.3f} "
+              f"{mean('line_search_s'):7.3f} {rel([r['pen'] for r in sel]):+6.1f}% {rel([r['pen_strict'] for r in sel]):+6.1f}% "
+              f"{rel([r['curv'] for r in sel]):+6.1f}% {gap}")
+    print("(Pen, strict, Curv: change of the mean over pairs from the initialisation; gap: share of the possible "
+          "energy decrease the K-step solve leaves, against the converged reference)")
+
+
+if __name__ == "__main__":
+    main()
