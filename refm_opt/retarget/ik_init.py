@@ -16,11 +16,12 @@ Starting from the copied rotations (``copy_init``):
    rest heights above the lowest rest vertex; without a target mesh, the
    lowest the source's go, mapped). Where a foot target is out
    of reach, the hips are lowered just enough (a temporal max filter and a
-   box average keep that smooth).
+   box average keep that smooth); where the floor lifts both feet, the hips
+   rise by the smaller lift instead of the knees bending.
 3. **Hands**: each hand's target is the target shoulder plus ``k_arm``
    times the source's shoulder-to-hand vector (``k_arm`` the arm length
    ratio). Where the source has a hand close to the other hand, the head,
-   the chest or the hips (within ``0.12-0.25`` x hips height, smoothstep),
+   the chest or the hips (within ``0.05-0.12`` x hips height, smoothstep),
    the target keeps that relation scaled by the hips-height ratio instead.
 4. **Two-bone IK** (``two_bone_ik``) on each leg and arm keeps the copied
    knee and elbow swivel and the foot and hand world orientation.
@@ -37,7 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d, uniform_filter1d
+from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
 
 from refm_opt import quaternion as quat
 from refm_opt.kinematics import forward_kinematics, local_from_world, motion_world
@@ -55,6 +56,7 @@ from refm_opt.skeleton import Motion
 
 SIDES = ("Left", "Right")
 FORWARD = np.array([0.0, 0.0, 1.0])  # the reference poses face +Z
+UP = np.array([0.0, 1.0, 0.0])
 HAND_ANCHORS = ("Head", "Spine2", "Hips")
 
 
@@ -65,9 +67,9 @@ class IKOptions:
     contacts: bool = True  # detect and pin foot contacts
     hands: bool = True  # hand targets by two-bone IK on the arms
     hand_relations: bool = True  # keep hand-hand / hand-head / hand-body proximity
-    lower_hips: bool = True  # lower the hips where a foot target is out of reach
+    adjust_hips: bool = True  # raise the hips where both feet meet the floor, lower them where a foot is out of reach
     contact: ContactConfig = field(default_factory=ContactConfig)
-    relation_radius: tuple[float, float] = (0.12, 0.25)  # x hips height: full, none
+    relation_radius: tuple[float, float] = (0.05, 0.12)  # x hips height: full weight within, none beyond
 
 
 def _chain(mapping, names: tuple[str, str, str]) -> Chain | None:
@@ -142,11 +144,13 @@ class _Mapper:
 
 @dataclass(frozen=True)
 class FootPlan:
-    """One foot's ankle target (T, 3), metres, and its final heel (ankle) and toe contact frames (T,) bool."""
+    """One foot's ankle target (T, 3), metres, its final heel (ankle) and toe contact frames (T,) bool,
+    and how far (T,) m the floor heights lifted the target."""
 
     target: np.ndarray
     heel: np.ndarray
     toe: np.ndarray
+    lift: np.ndarray
 
 
 def _plan_foot(pair: RigPair, mapper: _Mapper, side: str, cs: Chain, ct: Chain, t_pos: np.ndarray,
@@ -186,8 +190,8 @@ def _plan_foot(pair: RigPair, mapper: _Mapper, side: str, cs: Chain, ct: Chain, 
     lift = np.maximum(floor_ankle - target[:, 1], 0.0)
     if has_toe:
         lift = np.maximum(lift, floor_toe - (target[:, 1] + toe_offset[:, 1]))
-    target = target + lift[:, None] * np.array([0.0, 1.0, 0.0])
-    return FootPlan(target, heel, toe)
+    target = target + lift[:, None] * UP
+    return FootPlan(target, heel, toe, lift)
 
 
 def _hips_drop(t_pos: np.ndarray, legs: list[tuple[Chain, np.ndarray]], window: int) -> np.ndarray:
@@ -277,11 +281,16 @@ def ik_retarget(pair: RigPair, motion: Motion, options: IKOptions = IKOptions())
     tskel = pair.target.skeleton
     rotations, root, s_pos, t_pos, legs, plans = _base(pair, motion, options)
     foot_targets = [(ct, plans[side].target) for side, _, ct in legs]
-    if options.lower_hips and foot_targets:
+    if options.adjust_hips and foot_targets:
         window = max(1, int(round(options.contact.blend_s * motion.fps)))
-        drop = _hips_drop(t_pos, foot_targets, window)
-        if drop.any():
-            root = root - drop[:, None] * np.array([0.0, 1.0, 0.0])
+        # Both feet lifted off the floor: the body was too low, so the hips rise by the smaller lift
+        # (a min filter and a box average keep it smooth and never above either lift) ...
+        both = np.min([plans[side].lift for side, _, _ in legs], axis=0) if len(legs) == 2 else np.zeros(len(root))
+        rise = uniform_filter1d(minimum_filter1d(both, 2 * window + 1, mode="nearest"), window + 1, mode="nearest")
+        root = root + rise[:, None] * UP
+        t_pos = t_pos + rise[:, None, None] * UP
+        # ... and drop where a foot target is out of reach.
+        root = root - _hips_drop(t_pos, foot_targets, window)[:, None] * UP
     t_pos, world = forward_kinematics(tskel, rotations, root)
     for ct, target in foot_targets:
         hint = _pole_hint(pair, world, ct.middle, FORWARD)
