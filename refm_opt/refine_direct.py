@@ -12,7 +12,7 @@ the report's weights are usable as they are:
 - ``E_init`` and ``E_smo`` are unit-free already; ``E_sem`` stays off (weight
   0) until a semantic encoder exists, and the report says so.
 
-E_pen is sampled at ``pen_rate`` frames per second (every third frame of a
+E_pen is sampled at ``pen_rate`` frames per second (every sixth frame of a
 60 fps clip): penetration changes slowly next to the temporal smoothing of
 the direction, and E_pen is most of the cost.
 
@@ -61,9 +61,9 @@ class DirectConfig:
 
     solver: SolverConfig = SolverConfig(normalise="max")
     pen_formulation: str = "vertices"  # "vertices" (the STaR vertex formulation) or "spheres" (sphere proxies)
-    pen_samples: tuple[int, int] = (400, 3000)  # vertex formulation: query samples, reference pool
+    pen_samples: tuple[int, int] = (200, 2000)  # vertex formulation: query samples, reference pool
     temporal_sigma_s: float = 10.0 / 60.0
-    pen_rate: float = 20.0  # frames per second at which E_pen samples the clip (stride = round(fps / pen_rate))
+    pen_rate: float = 10.0  # frames per second at which E_pen samples the clip (stride = round(fps / pen_rate))
     window_frames: int = 240
     overlap_frames: int = 40
 
@@ -81,7 +81,7 @@ PEN_FORMULATIONS = {"spheres": SpherePenetrationTerm, "vertices": PenetrationTer
 _PEN_TERMS: "weakref.WeakKeyDictionary[Character, dict]" = weakref.WeakKeyDictionary()
 
 
-def penetration_term(pair: RigPair, formulation: str = "vertices", samples: tuple[int, int] = (400, 3000)):
+def penetration_term(pair: RigPair, formulation: str = "vertices", samples: tuple[int, int] = (200, 2000)):
     """The target's E_pen term (built once per character, formulation and sample counts), or None without a mesh."""
     if formulation not in PEN_FORMULATIONS:
         raise InputError(f"unknown E_pen formulation {formulation!r}; known: {', '.join(PEN_FORMULATIONS)}")
