@@ -5,7 +5,7 @@ import pytest
 
 from refm_opt import quaternion as quat
 from refm_opt.io.loaders import LoadedClip, LoadedTarget, load_clip
-from refm_opt.kinematics import motion_world
+from refm_opt.kinematics import forward_kinematics, motion_world
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.retarget.contacts import clean_runs, pin_offsets
 from refm_opt.retarget.ik_init import IKOptions, ik_retarget, plan_feet
@@ -208,3 +208,39 @@ def test_clean_runs_and_pins():
     pinned = free + weight[:, None] * offset
     assert np.ptp(pinned[1:7], axis=0).max() < 1e-12
     assert np.all(np.abs(np.diff(pinned, axis=0)) < 0.05)  # no jumps
+
+
+def _clap_motion(sk: Skeleton, T: int = 60) -> Motion:
+    """Arms swing forward and the forearms fold in until the wrists meet at frames 25-35 (a clap)."""
+    rot = quat.identity((T, sk.num_joints))
+    y = np.broadcast_to([0.0, 1.0, 0.0], (T, 3))
+    swing = np.clip(np.sin(np.linspace(0, np.pi, T)) * 1.6, 0, np.pi / 2)
+    lo, hi = np.zeros(T), np.full(T, np.pi / 2)
+    for _ in range(40):  # bisect the forearm fold that brings the left wrist to x = 0 once the arms face forward
+        fold = 0.5 * (lo + hi)
+        rot[:, sk.index["LeftArm"]] = quat.from_axis_angle(y, -swing)
+        rot[:, sk.index["LeftForeArm"]] = quat.from_axis_angle(y, -fold * swing / (np.pi / 2))
+        pos, _ = forward_kinematics(sk, rot, np.tile(sk.offsets[0], (T, 1)))
+        right_of_middle = pos[:, sk.index["LeftHand"], 0] > 0.0
+        lo, hi = np.where(right_of_middle, fold, lo), np.where(right_of_middle, hi, fold)
+    for name in ("Arm", "ForeArm"):
+        rot[:, sk.index["Right" + name]] = _mirror(rot[:, sk.index["Left" + name]])
+    return Motion(rot, np.tile(sk.offsets[0], (T, 1)), FPS)
+
+
+def test_hand_relations_keep_a_clap():
+    src = symmetric_skeleton()
+    tgt = symmetric_skeleton(arm=0.7, torso=1.2)  # short arms: copied hands would stay apart
+    clip = _clip(src, _clap_motion(src))
+    s_pos, _ = motion_world(src, clip.motion)
+    gap_s = np.linalg.norm(s_pos[:, src.index["LeftHand"]] - s_pos[:, src.index["RightHand"]], axis=-1)
+    clap = gap_s < 0.01
+    assert clap.sum() >= 5
+    target = LoadedTarget("target.bvh", tgt, None, None, None, "m")
+    gaps = {}
+    for name, init in (("copy", "copy"), ("ik", "ik")):
+        out = retarget(clip, target, RetargetOptions(init=init))
+        pos, _ = motion_world(tgt, out.motion)
+        gaps[name] = np.linalg.norm(pos[:, tgt.index["LeftHand"]] - pos[:, tgt.index["RightHand"]], axis=-1)
+    assert gaps["copy"][clap].min() > 0.05  # copying leaves the short-armed hands apart
+    assert gaps["ik"][clap].max() < 0.02  # the relation brings them together
