@@ -76,3 +76,17 @@ def test_penetration_term_drives_the_solver(demo_target):
     res = solve(problem)
     assert res.steps_accepted >= 1
     assert res.term_history[-1]["pen"] < res.term_history[0]["pen"]
+
+
+def test_converged_reference_is_at_least_as_low_as_the_k_step_solve(noisy):
+    from refm_opt.solver import solve_converged
+
+    rig, motion = noisy
+    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1))
+    k_step = solve(problem)
+    reference = solve_converged(EnergyProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1)),
+                                max_steps=30, lbfgs_iterations=30)
+    assert reference.energy_history[-1] <= k_step.energy_history[-1] + 1e-12
+    frozen = ~problem.mask
+    assert np.array_equal(reference.motion.rotations[:, frozen], motion.rotations[:, frozen])
+    np.testing.assert_allclose(np.linalg.norm(reference.motion.rotations, axis=-1), 1.0, atol=1e-12)
