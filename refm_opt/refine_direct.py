@@ -77,7 +77,7 @@ def smoothed_gradient(sigma_frames: float):
     return provider
 
 
-PEN_FORMULATIONS = {"spheres": SpherePenetrationTerm, "vertices": PenetrationTerm}
+PEN_FORMULATIONS = ("vertices", "spheres")
 _PEN_TERMS: "weakref.WeakKeyDictionary[Character, dict]" = weakref.WeakKeyDictionary()
 
 

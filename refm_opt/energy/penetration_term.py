@@ -29,7 +29,7 @@ from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character
 from refm_opt.skinning import BlendSkinner, dense_weight_rows, vertex_normals
-from refm_opt.energy.joint_transforms import JointTransformMap, apply_columns, joint_transforms_symbolic
+from refm_opt.energy.joint_transforms import JointTransformMap, apply_columns, joint_transforms_symbolic, point_gradient
 
 class PenetrationTerm:
     """E_pen of one character (see module notes): samples, CasADi function, NumPy twin."""
@@ -155,12 +155,11 @@ class PenetrationTerm:
         gB = np.zeros((T * S, 12))  # (T S, 12) in the [R column-major, t] layout
 
         def add(slots, g_p, v, g_nv=None, nv=None):
-            # d/dR[:, b] of g . (R v) is g v_b: column blocks of the column-major layout.
-            gR = np.concatenate([g_p * v[..., b:b + 1] for b in range(3)], axis=-1)
-            if g_nv is not None:
-                gR += np.concatenate([g_nv * nv[..., b:b + 1] for b in range(3)], axis=-1)
+            g = point_gradient(g_p, v)  # position p = R v + t
+            if g_nv is not None:  # normal n = R n_rest: the linear part only
+                g[..., :9] += point_gradient(g_nv, nv)[..., :9]
             rows = (np.arange(T)[:, None] * S + slots).ravel()
-            np.add.at(gB, rows, np.concatenate((gR.reshape(-1, 9), g_p.reshape(-1, 3)), axis=1))
+            np.add.at(gB, rows, g.reshape(-1, 12))
         add(np.broadcast_to(qslot, (T, qslot.size)), g_pq, np.broadcast_to(vs[qslot], pq.shape))
         add(pslot, g_pr, vs[pslot], g_n, nrest)
         gA = (W.T @ gB.reshape(T, S, 12).transpose(1, 0, 2).reshape(S, T * 12)).reshape(J, T, 12).transpose(1, 0, 2)

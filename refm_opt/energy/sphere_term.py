@@ -112,7 +112,7 @@ def fit_spheres(character: Character, mapping: RigMapping, spacing: float = 0.06
     return SphereSet(centres[keep], radii[keep], np.array(joints)[keep], np.array(bones)[keep])
 
 
-def _bone_pairs_allowed(mapping: RigMapping) -> np.ndarray:
+def _bone_pairs_allowed() -> np.ndarray:
     """(B, B) bool: bones that share no joint (not the same, not chained)."""
     ends = [{a, b} for a, b in BONES]
     n = len(BONES)
@@ -131,7 +131,7 @@ class SpherePenetrationTerm:
         self.spheres = fit_spheres(character, mapping, spacing)
         self.height = float(np.ptp(character.vertices[:, 1]))
         s = self.spheres
-        allowed = _bone_pairs_allowed(mapping)[s.bones[:, None], s.bones[None, :]]
+        allowed = _bone_pairs_allowed()[s.bones[:, None], s.bones[None, :]]
         d = np.linalg.norm(s.centres[:, None] - s.centres[None], axis=-1)
         apart = d > s.radii[:, None] + s.radii[None]  # no rest-pose contact
         i, j = np.nonzero(np.triu(allowed & apart, 1))
