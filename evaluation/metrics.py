@@ -48,11 +48,12 @@ class MotionEvaluator:
     ) -> dict:
         """The metric dict of ``motion`` (on the character's skeleton)."""
         sk = self.character.skeleton
-        out = self.pen.evaluate(motion).as_dict()
+        pen = self.pen.evaluate(motion)
+        out = pen.as_dict()
         out["curv"] = curvature(sk, self.mapping, motion)
         out["mse"] = None if ground_truth is None else position_error(sk, self.mapping, motion, *ground_truth)
         out["sem_sim"] = semantic_similarity(self.encoder, source, (sk, self.mapping, motion))
         out["foot_skate"] = foot_skating(sk, self.mapping, motion, self.floor)
-        out["floor_pen"] = floor_penetration(self.pen.lowest_heights(motion), self.floor)
+        out["floor_pen"] = floor_penetration(pen.lowest, self.floor)
         out["frames"] = motion.num_frames
         return out

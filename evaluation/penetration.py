@@ -79,6 +79,7 @@ class PenResult:
     rest_pen: float
     rest_pen_strict: float
     penetrating: np.ndarray | None = field(default=None, repr=False)  # (T, V) bool if requested
+    lowest: np.ndarray | None = field(default=None, repr=False)  # (T,) m, height of the lowest posed vertex
 
     def as_dict(self) -> dict:
         """JSON-ready scalars."""
@@ -232,34 +233,30 @@ class PenetrationMetric:
             parts = [self._count(positions, world_rotations, keep_flags)]
         counts = np.concatenate([p[0] for p in parts])
         flags = np.concatenate([p[1] for p in parts]) if keep_flags else None
+        lowest = np.concatenate([p[2] for p in parts])
         per = counts[:, 0] / max(nq, 1)
         per_s = counts[:, 1] / max(nq_s, 1)
         rest = self.rest_floor()
-        return PenResult(float(per.mean()), float(per_s.mean()), per, per_s, rest[0], rest[1], flags)
+        return PenResult(float(per.mean()), float(per_s.mean()), per, per_s, rest[0], rest[1], flags, lowest)
 
     def _count(self, positions: np.ndarray, world_rotations: np.ndarray, keep_flags: bool):
-        """Penetrating counts (T, 2) of posed frames, and (T, V) flags if asked."""
+        """Penetrating counts (T, 2) of posed frames, (T, V) flags if asked, lowest vertex heights (T,)."""
         T = positions.shape[0]
         counts = np.zeros((T, 2), np.int64)
+        lowest = np.zeros(T)
         flags = np.zeros((T, self.character.num_vertices), bool) if keep_flags else None
         chunk = 16  # skin a few frames at a time: bounded memory for long clips
         for a in range(0, T, chunk):
             verts, normals = self.skinner.vertices_and_normals(positions[a:a + chunk], world_rotations[a:a + chunk])
+            lowest[a:a + verts.shape[0]] = verts[..., 1].min(axis=1)
             for k in range(verts.shape[0]):
                 counts[a + k] = self._frame(verts[k], normals[k], None if flags is None else flags[a + k])
-        return counts, flags
+        return counts, flags, lowest
 
     def evaluate(self, motion: Motion, keep_flags: bool = False) -> PenResult:
         """Pen of ``motion`` on the character's skeleton."""
         pos, rot = motion_world(self.character.skeleton, motion)
         return self.evaluate_world(pos, rot, keep_flags)
-
-    def lowest_heights(self, motion: Motion) -> np.ndarray:
-        """Height (m) of the lowest skinned vertex in every frame (T,) of ``motion``."""
-        pos, rot = motion_world(self.character.skeleton, motion)
-        chunk = 64
-        return np.concatenate([self.skinner.vertices(pos[a:a + chunk], rot[a:a + chunk])[..., 1].min(axis=1)
-                               for a in range(0, pos.shape[0], chunk)]) if pos.shape[0] else np.zeros(0)
 
     def rest_floor(self) -> tuple[float, float]:
         """(Pen, strict Pen) of the character's rest pose."""

@@ -32,7 +32,6 @@ is restored by the pipeline (refinement runs in the canonical frame).
 
 from __future__ import annotations
 
-import logging
 import time
 import weakref
 from dataclasses import asdict, dataclass, replace
@@ -44,13 +43,11 @@ from refm_opt import quaternion as quat
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.energy.penetration_term import PenetrationTerm
 from refm_opt.energy.sphere_term import SpherePenetrationTerm
-from refm_opt.energy.terms import kappa_numpy
 from refm_opt.errors import InputError
 from refm_opt.retarget.copy_init import RigPair
 from refm_opt.skeleton import Character, Motion
 from refm_opt.solver import EnergyProblem, SolverConfig, solve
 
-log = logging.getLogger(__name__)
 PEN_DEPTH_UNIT = 0.01 / 1.7  # E_pen unit: 1 cm of mean depth on a 1.7 m character (fraction of height)
 SEM_NOTE = "off: no semantic encoder yet (weight 0)"
 
@@ -81,7 +78,8 @@ PEN_FORMULATIONS = ("vertices", "spheres")
 _PEN_TERMS: "weakref.WeakKeyDictionary[Character, dict]" = weakref.WeakKeyDictionary()
 
 
-def penetration_term(pair: RigPair, formulation: str = "vertices", samples: tuple[int, int] = (200, 2000)):
+def penetration_term(pair: RigPair, formulation: str = DirectConfig.pen_formulation,
+                     samples: tuple[int, int] = DirectConfig.pen_samples):
     """The target's E_pen term (built once per character, formulation and sample counts), or None without a mesh."""
     if formulation not in PEN_FORMULATIONS:
         raise InputError(f"unknown E_pen formulation {formulation!r}; known: {', '.join(PEN_FORMULATIONS)}")
@@ -109,13 +107,10 @@ def _windows(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
 
 def direct_problem(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term) -> EnergyProblem:
     """The energy of ``motion`` on the target with the scales of the module notes (``term``: E_pen or None)."""
-    curv_joints = tuple(int(j) for j in pair.target.mapping.to_rig if j >= 0)
-    kappa0 = kappa_numpy(pair.target.skeleton, motion.rotations, motion.root_translation, curv_joints, energy.dt, energy.eps)
-    weights = (energy.init, energy.smo, energy.curv / max(kappa0, 1e-9))
     pen_weight = energy.pen / (PEN_DEPTH_UNIT * 1.7 / term.height) if term is not None else 0.0
     stride = max(1, int(round(motion.fps / config.pen_rate)))
-    return EnergyProblem(pair.target.skeleton, pair.target.mapping, motion, weights, config.solver.mask,
-                         energy.dt, energy.eps, term, pen_weight, stride)
+    return EnergyProblem(pair.target.skeleton, pair.target.mapping, motion, (energy.init, energy.smo, energy.curv),
+                         config.solver.mask, energy.dt, energy.eps, term, pen_weight, stride, relative_curvature=True)
 
 
 def direction_provider(motion: Motion, config: DirectConfig):

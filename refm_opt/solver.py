@@ -59,6 +59,7 @@ class EnergyProblem:
     skeleton, mapping : the target rig.
     initial : Motion ``m0`` (T frames).
     weights : (init, smo, curv) weights.
+    relative_curvature : the curv weight applies to E_curv / kappa(m0) (a relative increase) instead of E_curv.
     mask : editable joint set (see ``editable_joints``).
     pen_term : an E_pen term of the target (``energy.penetration_term`` or ``energy.sphere_term``; optional),
         weighted by ``pen_weight``.
@@ -67,12 +68,13 @@ class EnergyProblem:
 
     def __init__(self, skeleton: Skeleton, mapping: RigMapping, initial: Motion,
                  weights: tuple[float, float, float] = (0.1, 0.1, 0.1), mask: str = "core22_limbs",
-                 dt: float = 1.0 / 60.0, eps: float = 1e-8, pen_term=None, pen_weight: float = 0.0, pen_stride: int = 1):
+                 dt: float = 1.0 / 60.0, eps: float = 1e-8, pen_term=None, pen_weight: float = 0.0, pen_stride: int = 1,
+                 relative_curvature: bool = False):
         self.skeleton = skeleton
         self.initial = initial
         self.editable = editable_joints(skeleton, mapping, mask)
         self.curv_joints = tuple(int(j) for j in mapping.to_rig if j >= 0)
-        self.weights = np.asarray(weights, float)
+        self.weights = np.array(weights, float)  # a copy: relative_curvature rescales it
         self.mask = np.zeros(skeleton.num_joints, bool)
         self.mask[list(self.editable)] = True
         # Sign continuity on the editable joints only: the others stay bit-identical to m0.
@@ -80,6 +82,8 @@ class EnergyProblem:
         self.rot0[:, self.mask] = quat.sign_continuity(self.rot0[:, self.mask], axis=0)
         self.function = build_energy(skeleton, initial.num_frames, self.editable, self.curv_joints, dt, eps)
         self.kappa0 = kappa_numpy(skeleton, self.rot0, initial.root_translation, self.curv_joints, dt, eps)
+        if relative_curvature:
+            self.weights[2] /= max(self.kappa0, 1e-9)
         self._R = initial.root_translation.T
         self.pen_term = pen_term if pen_weight > 0 else None
         self.pen_weight = pen_weight
