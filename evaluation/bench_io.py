@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from evaluation.data_paths import shared_clips, shared_data
+from refm_opt.data_paths import shared_clips, shared_data
 from refm_opt.characters.mpfb2 import preset_character
 from refm_opt.io.bvh import read_bvh
 from refm_opt.io.gltf_read import read_gltf_character

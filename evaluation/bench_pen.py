@@ -15,7 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from evaluation.data_paths import character_files, shared_data
+from refm_opt.data_paths import character_files, shared_data
 from evaluation.penetration import PenetrationMetric
 from refm_opt.cli import demo_files
 from refm_opt.io.loaders import load_clip, load_target

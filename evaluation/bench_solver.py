@@ -2,14 +2,15 @@
 
 For every (clip, preset) pair: the clip at 60 fps, frames ``--start`` to
 ``--start + --frames``, retargeted by ``--init``; then the direct solve with
-each E_pen formulation. Prints one JSON line per solve and a table: time per
-solve with its breakdown (build, CasADi energy, E_pen, neighbour search,
-line search), Pen, Pen strict and Curv before and after, and, with
+each E_pen formulation, with E_sem on and/or off (``--sem``). Prints one
+JSON line per solve and a table: time per solve with its breakdown (build,
+CasADi energy, of which E_sem, E_pen, neighbour search, line search), Pen,
+Pen strict, Curv before and after, Sem_sim after, and, with
 ``--converged N``, the gap to the lowest energy found by ``solve_converged``
 on the first N pairs. Usage::
 
     python -m evaluation.bench_solver [--data DIR] [--clips 8] [--presets average,heavy] [--frames 60]
-        [--formulations vertices,spheres] [--mask core22_limbs] [--converged 2]
+        [--formulations vertices,spheres] [--sem on,off] [--mask core22_limbs] [--converged 2]
 """
 
 from __future__ import annotations
@@ -24,20 +25,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from evaluation.data_paths import character_files, shared_clips, shared_data
+from refm_opt.data_paths import character_files, shared_clips, shared_data, spread
 from evaluation.metrics import MotionEvaluator
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.pipeline import RetargetOptions, retarget
-from refm_opt.refine_direct import DirectConfig, direct_problem, direction_provider, penetration_term
+from refm_opt.refine_direct import DirectConfig, direct_problem, direction_provider, penetration_term, semantic_model
 from refm_opt.solver import solve, solve_converged
-
-
-def _spread(items: list, n: int) -> list:
-    """``n`` items evenly spread over the list (all if fewer)."""
-    if n >= len(items):
-        return items
-    return [items[int(i)] for i in np.linspace(0, len(items) - 1, n)]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -49,16 +43,19 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--start", type=int, default=60, help="first frame (at 60 fps)")
     ap.add_argument("--init", default="copy")
     ap.add_argument("--formulations", default="vertices,spheres")
+    ap.add_argument("--sem", default="on,off", help="E_sem on, off or both (on,off)")
     ap.add_argument("--mask", default="core22_limbs")
     ap.add_argument("--converged", type=int, default=0, help="converged reference on the first N pairs")
     ap.add_argument("-o", "--output", help="JSON lines file (default: print only)")
     args = ap.parse_args(argv)
     data = shared_data(args.data)
-    clips = _spread(shared_clips(data), args.clips)
+    clips = spread(shared_clips(data), args.clips)
     out_dir = Path(args.output).parent if args.output else Path(".")
     chars = character_files(data, out_dir / "characters")
-    energy = EnergyConfig()
     base = DirectConfig()
+    variants = [(f, s) for f in args.formulations.split(",") for s in args.sem.split(",")]
+    if any(s not in ("on", "off") for _, s in variants):
+        raise SystemExit("--sem takes on, off or on,off")
     rows = []
     pairs = [(c, p) for c in clips for p in args.presets.split(",")]
     targets = {p: load_target(chars[p]) for p in args.presets.split(",")}
@@ -72,28 +69,36 @@ def main(argv: list[str] | None = None) -> None:
         if preset not in evaluators:
             evaluators[preset] = MotionEvaluator(target.character, pair.target.mapping)
         ev = evaluators[preset]
-        before = ev.evaluate(motion)
-        for formulation in args.formulations.split(","):
+        source = pair.source
+        source_part = (source.skeleton, source.mapping, source.motion.frames(start, start + args.frames))
+        before = ev.evaluate(motion, source_part)
+        for formulation, sem_switch in variants:
+            energy = EnergyConfig() if sem_switch == "on" else replace(EnergyConfig(), sem=0.0)
+            sem, _ = semantic_model(pair, result.motion, energy)
             config = replace(base, pen_formulation=formulation, solver=replace(base.solver, mask=args.mask))
             t = time.perf_counter()
             term = penetration_term(pair, formulation)
             term_build = time.perf_counter() - t
             t = time.perf_counter()
-            problem = direct_problem(pair, motion, energy, config, term)
+            problem = direct_problem(pair, motion, energy, config, term, sem, source_part[2])
             build = time.perf_counter() - t
             n0 = getattr(term, "neighbour_time_s", 0.0)
+            s0 = getattr(problem.semantic, "seconds", 0.0)
             res = solve(problem, direction_provider(motion, config), config.solver)
-            after = ev.evaluate(res.motion)
-            row = {"clip": Path(clip_path).name, "preset": preset, "formulation": formulation, "frames": motion.num_frames,
+            after = ev.evaluate(res.motion, source_part)
+            row = {"clip": Path(clip_path).name, "preset": preset, "formulation": formulation, "sem": sem_switch,
+                   "variant": formulation + ("+sem" if problem.semantic is not None else ""), "frames": motion.num_frames,
                    "mask": args.mask, "term_build_s": term_build, "build_s": build, "solve_s": res.timings_s["total"],
                    "energy_s": problem.timings["energy_s"], "pen_s": problem.timings["pen_s"],
+                   "sem_s": getattr(problem.semantic, "seconds", 0.0) - s0,
                    "neighbours_s": getattr(term, "neighbour_time_s", 0.0) - n0,
                    "line_search_s": res.timings_s["line_search"], "evaluations": res.timings_s["energy_evaluations"],
                    "steps": res.step_sizes, "energy": [res.energy_history[0], res.energy_history[-1]]}
-            for k in ("pen", "pen_strict", "curv", "foot_skate"):
+            for k in ("pen", "pen_strict", "curv", "foot_skate", "sem_sim"):
                 row[k] = [before[k], after[k]]
             if n < args.converged:
-                ref = solve_converged(direct_problem(pair, motion, energy, config, term), direction_provider(motion, config))
+                ref = solve_converged(direct_problem(pair, motion, energy, config, term, sem, source_part[2]),
+                                      direction_provider(motion, config))
                 row["converged_energy"] = ref.energy_history[-1]
                 row["converged_s"] = ref.timings_s["total"]
             rows.append(row)
@@ -107,20 +112,24 @@ def _table(rows: list[dict]) -> None:
     def rel(v):
         return 100.0 * (np.mean([r[1] for r in v]) / max(np.mean([r[0] for r in v]), 1e-12) - 1.0)
 
-    print(f"\n{'formulation':12s} {'n':>3s} {'solve s':>8s} {'median':>7s} {'build':>6s} {'CasADi':>7s} {'E_pen':>6s} "
-          f"{'neighb.':>7s} {'search':>7s} {'Pen':>7s} {'strict':>7s} {'Curv':>7s} {'gap to conv.':>12s}")
-    for f in sorted({r["formulation"] for r in rows}):
-        sel = [r for r in rows if r["formulation"] == f]
+    print(f"\n{'variant':14s} {'n':>3s} {'solve s':>8s} {'median':>7s} {'build':>6s} {'CasADi':>7s} {'E_sem':>6s} "
+          f"{'E_pen':>6s} {'neighb.':>7s} {'search':>7s} {'Pen':>7s} {'strict':>7s} {'Curv':>7s} {'Sem_sim':>13s} "
+          f"{'gap to conv.':>12s}")
+    for f in sorted({r["variant"] for r in rows}):
+        sel = [r for r in rows if r["variant"] == f]
         mean = lambda k, sel=sel: statistics.mean(r[k] for r in sel)  # noqa: E731
         gaps = [(r["energy"][1] - r["converged_energy"]) / max(r["energy"][0] - r["converged_energy"], 1e-12)
                 for r in sel if "converged_energy" in r]
         gap = f"{100 * statistics.mean(gaps):11.0f}%" if gaps else f"{'-':>12s}"
-        print(f"{f:12s} {len(sel):3d} {mean('solve_s'):8.3f} {statistics.median(r['solve_s'] for r in sel):7.3f} "
-              f"{mean('build_s'):6.3f} {mean('energy_s'):7.3f} {mean('pen_s'):6.3f} {mean('neighbours_s'):7.3f} "
-              f"{mean('line_search_s'):7.3f} {rel([r['pen'] for r in sel]):+6.1f}% {rel([r['pen_strict'] for r in sel]):+6.1f}% "
-              f"{rel([r['curv'] for r in sel]):+6.1f}% {gap}")
-    print("(Pen, strict, Curv: change of the mean over pairs from the initialisation; gap: share of the possible "
-          "energy decrease the K-step solve leaves, against the converged reference)")
+        sims = [r["sem_sim"] for r in sel if r["sem_sim"][0] is not None]
+        sim = f"{np.mean([s[0] for s in sims]):.4f}>{np.mean([s[1] for s in sims]):.4f}" if sims else "-"
+        print(f"{f:14s} {len(sel):3d} {mean('solve_s'):8.3f} {statistics.median(r['solve_s'] for r in sel):7.3f} "
+              f"{mean('build_s'):6.3f} {mean('energy_s'):7.3f} {mean('sem_s'):6.3f} {mean('pen_s'):6.3f} "
+              f"{mean('neighbours_s'):7.3f} {mean('line_search_s'):7.3f} {rel([r['pen'] for r in sel]):+6.1f}% "
+              f"{rel([r['pen_strict'] for r in sel]):+6.1f}% {rel([r['curv'] for r in sel]):+6.1f}% {sim:>13s} {gap}")
+    print("(Pen, strict, Curv: change of the mean over pairs from the initialisation; Sem_sim: initialisation > refined; "
+          "E_sem: time in the encoder, part of CasADi; gap: share of the possible energy decrease the K-step solve "
+          "leaves, against the converged reference)")
 
 
 if __name__ == "__main__":

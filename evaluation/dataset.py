@@ -83,7 +83,8 @@ def run_pairs(pairs: list[Pair], out_path: str | Path, fps: float | None = None,
                 if evaluator is None:
                     evaluator = MotionEvaluator(tgt.character, result.pair.target.mapping)
                     targets[pair.target_path] = (tgt, evaluator)
-                row.update(evaluator.evaluate(result.motion))
+                src = result.pair.source
+                row.update(evaluator.evaluate(result.motion, (src.skeleton, src.mapping, src.motion)))
                 row["ok"] = True
             except InputError as exc:
                 row.update(ok=False, error=str(exc))

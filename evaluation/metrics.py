@@ -22,6 +22,14 @@ from evaluation.motion_metrics import (
 from evaluation.penetration import PenetrationMetric
 
 
+def default_encoder() -> SemanticEncoder | None:
+    """The installed semantic encoder (``refm.plugins``), or None."""
+    from refm_opt.plugins import registry
+
+    factory = registry().semantic_model
+    return factory() if factory is not None else None
+
+
 class MotionEvaluator:
     """Metrics of motions on one character (the penetration set-up is built once).
 
@@ -29,14 +37,14 @@ class MotionEvaluator:
     ----------
     character : the skinned target.
     mapping : its canonical mapping (default: ``map_rig``).
-    encoder : optional semantic encoder for Sem_sim.
+    encoder : semantic encoder for Sem_sim; ``"default"``: the installed one (``default_encoder``), None: off.
     """
 
     def __init__(self, character: Character, mapping: RigMapping | None = None,
-                 encoder: SemanticEncoder | None = None):
+                 encoder: SemanticEncoder | None | str = "default"):
         self.character = character
         self.mapping = mapping or map_rig(character.skeleton)
-        self.encoder = encoder
+        self.encoder = default_encoder() if encoder == "default" else encoder
         self.pen = PenetrationMetric(character, self.mapping)
         self.floor = float(character.vertices[:, 1].min())
 

@@ -13,7 +13,9 @@
 - **Floor penetration**: mean over frames of how far (m) the lowest skinned
   vertex is below the floor (the lowest rest vertex); 0 when never below.
 - **Sem_sim**: cosine similarity of semantic embeddings of the source and
-  the result, through a ``SemanticEncoder``; ``None`` until one is given.
+  the result through a ``SemanticEncoder`` (the packaged one by default,
+  ``learned.semantic``), averaged over the encoder's windows of the clip;
+  ``None`` without an encoder or a source.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ _HEIGHT_CHAINS = (("HeadTop_End", "Head", "Neck", "Spine2", "Spine1", "Spine", "
 
 
 class SemanticEncoder(Protocol):
-    """What Sem_sim needs: an L2-normalised clip embedding (D,) of a motion on a rig."""
+    """What Sem_sim needs: L2-normalised window embeddings (W, D) of a motion on a rig."""
 
     def embed(self, skeleton: Skeleton, mapping: RigMapping, motion: Motion) -> np.ndarray: ...
 
@@ -103,8 +105,16 @@ def semantic_similarity(
     source: tuple[Skeleton, RigMapping, Motion] | None,
     result: tuple[Skeleton, RigMapping, Motion],
 ) -> float | None:
-    """Cosine similarity of the two embeddings, or ``None`` without an encoder or a source."""
+    """Mean over windows of the cosine similarity of the two clips' embeddings (``None`` without encoder or source).
+
+    Both clips must have the same frames (the source as retargeted: same count and rate).
+    """
     if encoder is None or source is None:
         return None
-    a, b = encoder.embed(*source), encoder.embed(*result)
-    return float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
+    if source[2].num_frames != result[2].num_frames:
+        raise ValueError(f"Sem_sim needs the source's frames: {source[2].num_frames} vs {result[2].num_frames}")
+    a, b = np.atleast_2d(encoder.embed(*source)), np.atleast_2d(encoder.embed(*result))
+    if a.shape != b.shape:
+        raise ValueError(f"Sem_sim: the source gives {a.shape[0]} windows, the result {b.shape[0]} (frame rates differ?)")
+    cos = np.sum(a * b, axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+    return float(cos.mean())

@@ -54,6 +54,9 @@ def run_eval(args: argparse.Namespace) -> int:
     source = None
     if args.source:
         s = load_clip(args.source)
+        if s.motion.num_frames != motion.num_frames:
+            raise InputError(f"Sem_sim needs the source with the motion's frames: the source has {s.motion.num_frames}, "
+                             f"the motion {motion.num_frames} (retarget with the same --frames/--fps)", args.source)
         source = (s.skeleton, map_rig(s.skeleton, None, args.source), s.motion)
     metrics = evaluator.evaluate(motion, source, gt)
     result = {"motion": str(args.motion), "target": str(args.target), **metrics}

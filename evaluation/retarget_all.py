@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from evaluation.data_paths import character_files, shared_clips, shared_data
+from refm_opt.data_paths import character_files, shared_clips, shared_data
 from refm_opt.errors import InputError
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.kinematics import motion_world

@@ -6,7 +6,7 @@ baseline with 95% cluster-bootstrap intervals over characters) and prints the
 same. Usage::
 
     python -m evaluation.run_dataset -o DIR [--methods copy[,copy+direct]] [--baseline copy]
-        [--max-frames 120] [--fps 30] [--quaternius] [--data DIR]
+        [--max-frames 120] [--fps 30] [--clips N] [--quaternius] [--data DIR]
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ import argparse
 import json
 from pathlib import Path
 
-from evaluation.data_paths import character_files, shared_clips, shared_data
+from refm_opt.data_paths import character_files, shared_clips, shared_data, spread
 from evaluation.dataset import Pair, deltas_table, paired_deltas, run_pairs, summary_table
 
-DELTA_METRICS = ("pen", "pen_strict", "curv", "foot_skate", "floor_pen")
+DELTA_METRICS = ("pen", "pen_strict", "curv", "foot_skate", "floor_pen", "sem_sim")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -29,6 +29,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--baseline", default="copy")
     ap.add_argument("--max-frames", type=int, default=120, help="first N frames of each clip (after --fps)")
     ap.add_argument("--fps", type=float, default=30.0, help="resample clips to this rate first")
+    ap.add_argument("--clips", type=int, help="only N clips spread over the shared set (default: all)")
     ap.add_argument("--quaternius", action="store_true", help="also the two Quaternius characters")
     args = ap.parse_args(argv)
     data = shared_data(args.data)
@@ -36,7 +37,7 @@ def main(argv: list[str] | None = None) -> None:
     chars = character_files(data, out / "characters", presets_only=not args.quaternius)
     # Clip-major order: run_pairs reads each clip once.
     pairs = [Pair(str(c), name, str(path), method, c.parent.name)
-             for c in shared_clips(data) for name, path in chars.items() for method in args.methods.split(",")]
+             for c in spread(shared_clips(data), args.clips) for name, path in chars.items() for method in args.methods.split(",")]
     rows = run_pairs(pairs, out / "results.jsonl", fps=args.fps, max_frames=args.max_frames)
     sections = [("Mean per method", summary_table(rows, "method")),
                 ("Mean per character", summary_table(rows, "target/method")),

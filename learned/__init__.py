@@ -1,5 +1,8 @@
-"""Learned accelerator (torch): semantic encoder and refinement field.
+"""Learned parts (torch): the semantic encoder (E_sem, Sem_sim) and, later, the refinement field.
 
-Imports ``refm_opt``, never the reverse. The models arrive with their issues;
-this package holds nothing yet beyond this note.
+Imports ``refm_opt``, never the reverse; plugs into it through the
+``refm.plugins`` entry point (``learned.plugin``). Data flow of the encoder:
+``character_pool`` + clips --``training_set``--> windows of body positions
+--``features``--> ``encoder`` --``contrastive``/``train_encoder``-->
+``checkpoint`` --``semantic``/``casadi_embedding``--> E_sem and Sem_sim.
 """

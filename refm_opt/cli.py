@@ -146,6 +146,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     clip, target = load_clip(clip_path), load_target(character_path)
     print("demo: CMU 02_01 walk (embedded) onto an MPFB2 character (embedded), four methods side by side")
     rows, written = [], []
+    sem_note = "not used"
     for name, init, refine in DEMO_METHODS:
         t0 = time.perf_counter()
         result = retarget(clip, target, RetargetOptions(init=init, refine=refine), with_metrics=True)
@@ -158,13 +159,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
         atomic_write_text(out / f"{stem}.json", json.dumps(report, indent=2))
         written += paths + [out / f"{stem}.json"]
         rows.append((name, report["metrics"]["final"] if "metrics" in report else None, elapsed))
+        sem_note = report.get("energy", {}).get("sem", sem_note)
     if all(m is not None for _, m, _ in rows):
-        print(f"{'method':12s} {'Pen':>7s} {'Pen strict':>10s} {'Curv m/s2':>10s} {'foot skate':>10s} {'time s':>7s}")
+        print(f"{'method':12s} {'Pen':>7s} {'Pen strict':>10s} {'Curv m/s2':>10s} {'foot skate':>10s} {'Sem_sim':>8s} "
+              f"{'time s':>7s}")
         for name, m, elapsed in rows:
-            print(f"{name:12s} {m['pen']:7.4f} {m['pen_strict']:10.4f} {m['curv']:10.3f} {m['foot_skate']:10.3f} {elapsed:7.2f}")
+            sim = "-" if m["sem_sim"] is None else f"{m['sem_sim']:.4f}"
+            print(f"{name:12s} {m['pen']:7.4f} {m['pen_strict']:10.4f} {m['curv']:10.3f} {m['foot_skate']:10.3f} {sim:>8s} "
+                  f"{elapsed:7.2f}")
         m = rows[0][1]
         print(f"(rest-pose floor of the character: Pen {m['rest_pen']:.4f}, strict {m['rest_pen_strict']:.4f}; "
-              "E_sem off: no semantic encoder yet)")
+              f"E_sem {sem_note})")
     for path in written:
         print(f"wrote {path}")
     print(f"outputs written to {out.resolve()}")

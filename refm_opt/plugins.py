@@ -12,7 +12,9 @@ import logging
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib.metadata import entry_points
-from typing import Callable
+from typing import Callable, Protocol
+
+import numpy as np
 
 log = logging.getLogger(__name__)
 
@@ -27,13 +29,27 @@ class ReportContext:
     final_motion: object
 
 
+class SemanticModel(Protocol):
+    """A frozen semantic encoder (``learned.semantic.SemanticModel``) as the energy and metrics use it."""
+
+    name: str
+
+    def embed(self, skeleton, mapping, motion) -> np.ndarray:
+        """Window embeddings (W, D) of a Motion on its rig."""
+
+    def embedding_function(self, skeleton, mapping, frames: int, fps: float):
+        """CasADi Function ``(Q (4J, T), R (3, T)) -> (D, W)`` of the same embeddings."""
+
+
 @dataclass
 class Registry:
-    """Commands (name -> (help, configure parser, run)) and report hooks (context -> dict to merge)."""
+    """Commands (name -> (help, configure parser, run)), report hooks (context -> dict to merge) and
+    ``semantic_model``, a factory of the default semantic encoder (None: E_sem and Sem_sim are off)."""
 
     commands: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = (
         field(default_factory=dict))
     report_hooks: list[Callable[[ReportContext], dict]] = field(default_factory=list)
+    semantic_model: Callable[[], SemanticModel] | None = None
 
 
 @lru_cache(maxsize=1)

@@ -9,8 +9,13 @@ the report's weights are usable as they are:
   0.1 costs 0.1 per 100 % more curvature;
 - ``E_pen`` (mean penetration depth / height) is divided by 1 cm at 1.7 m,
   i.e. it counts centimetres of mean depth;
-- ``E_init`` and ``E_smo`` are unit-free already; ``E_sem`` stays off (weight
-  0) until a semantic encoder exists, and the report says so.
+- ``E_init``, ``E_smo`` and ``E_sem`` (1 - Sem_sim, through the installed
+  semantic encoder, ``plugins.Registry.semantic_model``) are unit-free
+  already. Without an installed encoder, or without the source clip (a
+  refinement of a motion alone), E_sem is off and the report says why.
+
+E_sem compares each window with the same frames of the source on its own
+skeleton (the source embeddings are inputs of the energy Function).
 
 E_pen is sampled at ``pen_rate`` frames per second (every sixth frame of a
 60 fps clip): penetration changes slowly next to the temporal smoothing of
@@ -44,12 +49,12 @@ from refm_opt.energy.config import EnergyConfig
 from refm_opt.energy.penetration_term import PenetrationTerm
 from refm_opt.energy.sphere_term import SpherePenetrationTerm
 from refm_opt.errors import InputError
+from refm_opt.plugins import registry
 from refm_opt.retarget.copy_init import RigPair
 from refm_opt.skeleton import Character, Motion
 from refm_opt.solver import EnergyProblem, SolverConfig, solve
 
 PEN_DEPTH_UNIT = 0.01 / 1.7  # E_pen unit: 1 cm of mean depth on a 1.7 m character (fraction of height)
-SEM_NOTE = "off: no semantic encoder yet (weight 0)"
 
 
 @dataclass(frozen=True)
@@ -105,12 +110,36 @@ def _windows(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
     return [(a, a + size) for a in starts]
 
 
-def direct_problem(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term) -> EnergyProblem:
-    """The energy of ``motion`` on the target with the scales of the module notes (``term``: E_pen or None)."""
+def semantic_model(pair: RigPair, motion: Motion, energy: EnergyConfig):
+    """(the installed semantic model or None, the report's ``sem`` line) for refining ``motion`` of ``pair``."""
+    if energy.sem <= 0:
+        return None, "off: weight 0"
+    factory = registry().semantic_model
+    if factory is None:
+        return None, "off: no semantic encoder installed"
+    source = pair.source.motion
+    if source is None or source.num_frames != motion.num_frames:
+        return None, "off: the source clip's frames are not those of the motion"
+    model = factory()
+    return model, f"on: {model.name}"
+
+
+def direct_problem(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term,
+                   sem=None, source: Motion | None = None) -> EnergyProblem:
+    """The energy of ``motion`` on the target with the scales of the module notes.
+
+    ``term``: E_pen or None; ``sem``: a semantic model (or None) with ``source``, the source frames of ``motion``.
+    """
     pen_weight = energy.pen / (PEN_DEPTH_UNIT * 1.7 / term.height) if term is not None else 0.0
     stride = max(1, int(round(motion.fps / config.pen_rate)))
-    return EnergyProblem(pair.target.skeleton, pair.target.mapping, motion, (energy.init, energy.smo, energy.curv),
-                         config.solver.mask, energy.dt, energy.eps, term, pen_weight, stride, relative_curvature=True)
+    tgt = pair.target
+    semantic = sem_target = None
+    if sem is not None:
+        semantic = sem.embedding_function(tgt.skeleton, tgt.mapping, motion.num_frames, motion.fps)
+        sem_target = sem.embed(pair.source.skeleton, pair.source.mapping, source).T
+    return EnergyProblem(tgt.skeleton, tgt.mapping, motion, (energy.init, energy.smo, energy.curv),
+                         config.solver.mask, energy.dt, energy.eps, term, pen_weight, stride, relative_curvature=True,
+                         semantic=semantic, sem_target=sem_target, sem_weight=energy.sem if sem is not None else 0.0)
 
 
 def direction_provider(motion: Motion, config: DirectConfig):
@@ -118,8 +147,8 @@ def direction_provider(motion: Motion, config: DirectConfig):
     return smoothed_gradient(config.temporal_sigma_s * motion.fps)
 
 
-def _solve_window(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term):
-    problem = direct_problem(pair, motion, energy, config, term)
+def _solve_window(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term, sem, source):
+    problem = direct_problem(pair, motion, energy, config, term, sem, source)
     return solve(problem, direction_provider(motion, config), config.solver)
 
 
@@ -138,6 +167,7 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     energy = energy or EnergyConfig()
     config = config or DirectConfig()
     term = penetration_term(pair, config.pen_formulation, config.pen_samples) if energy.pen > 0 else None
+    sem, sem_note = semantic_model(pair, motion, energy)
     T = motion.num_frames
     windows = _windows(T, config.window_frames, config.overlap_frames)
     rot = motion.rotations.copy()
@@ -146,7 +176,8 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     results = []
     for a, b in windows:
         part = motion.frames(a, b)
-        res = _solve_window(pair, part, energy, config, term)
+        source = pair.source.motion.frames(a, b) if sem is not None else None
+        res = _solve_window(pair, part, energy, config, term, sem, source)
         results.append(res)
         w = np.ones(b - a)
         ramp = min(config.overlap_frames, b - a)
@@ -175,7 +206,7 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     report.update({
         "windows": windows,
         "weights": asdict(energy),
-        "sem": SEM_NOTE,
+        "sem": sem_note,
         "pen": config.pen_formulation if term is not None else "off: the target has no mesh",
         "timings_s": {"total": time.perf_counter() - t0,
                       "energy_evaluations": sum(r.timings_s["energy_evaluations"] for r in results)},

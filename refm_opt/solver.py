@@ -21,7 +21,7 @@ import numpy as np
 
 from refm_opt import quaternion as quat
 from refm_opt.canonical import LIMB_JOINTS
-from refm_opt.energy.energy import TERM_NAMES, build_energy
+from refm_opt.energy.energy import TERM_NAMES, build_energy, build_energy_value
 from refm_opt.energy.terms import clip_matrix, kappa_numpy
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Motion, Skeleton
@@ -64,12 +64,15 @@ class EnergyProblem:
     pen_term : an E_pen term of the target (``energy.penetration_term`` or ``energy.sphere_term``; optional),
         weighted by ``pen_weight``.
     pen_stride : E_pen is the mean over every ``pen_stride``-th frame (from frame 0); its gradient is zero elsewhere.
+    semantic : optional embedding Function ``(Q, R) -> (D, W)`` of the target rig (E_sem, see ``energy.energy``),
+        with ``sem_target`` (D, W) the source's window embeddings and ``sem_weight`` its weight.
     """
 
     def __init__(self, skeleton: Skeleton, mapping: RigMapping, initial: Motion,
                  weights: tuple[float, float, float] = (0.1, 0.1, 0.1), mask: str = "core22_limbs",
                  dt: float = 1.0 / 60.0, eps: float = 1e-8, pen_term=None, pen_weight: float = 0.0, pen_stride: int = 1,
-                 relative_curvature: bool = False):
+                 relative_curvature: bool = False, semantic=None, sem_target: np.ndarray | None = None,
+                 sem_weight: float = 0.0):
         self.skeleton = skeleton
         self.initial = initial
         self.editable = editable_joints(skeleton, mapping, mask)
@@ -80,10 +83,16 @@ class EnergyProblem:
         # Sign continuity on the editable joints only: the others stay bit-identical to m0.
         self.rot0 = np.array(initial.rotations)
         self.rot0[:, self.mask] = quat.sign_continuity(self.rot0[:, self.mask], axis=0)
-        self.function = build_energy(skeleton, initial.num_frames, self.editable, self.curv_joints, dt, eps)
+        self.semantic = semantic if sem_weight > 0 else None
+        key = (skeleton, initial.num_frames, self.editable, self.curv_joints, dt, eps, self.semantic)
+        self.function, self.value_function = build_energy(*key), build_energy_value(*key)
         self.kappa0 = kappa_numpy(skeleton, self.rot0, initial.root_translation, self.curv_joints, dt, eps)
         if relative_curvature:
             self.weights[2] /= max(self.kappa0, 1e-9)
+        self._extra = ()
+        if self.semantic is not None:
+            self.weights = np.append(self.weights, sem_weight)
+            self._extra = (np.asarray(sem_target, float),)
         self._R = initial.root_translation.T
         self.pen_term = pen_term if pen_weight > 0 else None
         self.pen_weight = pen_weight
@@ -94,13 +103,22 @@ class EnergyProblem:
     def evaluate(self, rotations: np.ndarray, need_gradient: bool = True) -> tuple[float, dict, np.ndarray | None]:
         """Total energy, terms, and gradient (T, J, 4) at rotations (T, J, 4) (sign-aligned to ``m0``).
 
-        ``need_gradient=False`` skips the E_pen gradient (line-search candidates) and returns None for it.
+        ``need_gradient=False`` (line-search candidates) skips every gradient and returns None for it.
         """
         t0 = time.perf_counter()
-        out = self.function(clip_matrix(rotations), self._R, self._Q0, self.kappa0, self.weights)
-        terms = dict(zip(TERM_NAMES, (float(out[1]), float(out[2]), float(out[3]))))
+        args = (clip_matrix(rotations), self._R, self._Q0, self.kappa0, self.weights) + self._extra
         T, J = rotations.shape[:2]
-        grad = np.array(out[5]).T.reshape(T, J, 4)
+        if need_gradient:
+            out = self.function(*args)
+            grad = np.array(out[5]).T.reshape(T, J, 4)
+            sem = out[6] if self.semantic is not None else None
+        else:
+            out = self.value_function(*args)
+            grad = None
+            sem = out[5] if self.semantic is not None else None
+        terms = dict(zip(TERM_NAMES, (float(out[1]), float(out[2]), float(out[3]))))
+        if sem is not None:
+            terms["sem"] = float(sem)
         total = float(out[0])
         t1 = time.perf_counter()
         self.timings["energy_s"] += t1 - t0
@@ -113,8 +131,6 @@ class EnergyProblem:
             if need_gradient:
                 grad = grad.copy()
                 grad[::k] += self.pen_weight * pen_grad
-            else:
-                grad = None
             self.timings["pen_s"] += time.perf_counter() - t1
         return total, terms, grad
 

@@ -150,7 +150,7 @@ def test_eval_command_and_report_metrics(tmp_path, demo_paths):
     for stage in ("init", "final"):
         m = report["metrics"][stage]
         assert {"pen", "pen_strict", "curv", "mse", "sem_sim", "foot_skate", "rest_pen", "rest_pen_strict"} <= set(m)
-        assert 0.0 <= m["pen_strict"] <= m["pen"] <= 1.0 and m["sem_sim"] is None
+        assert 0.0 <= m["pen_strict"] <= m["pen"] <= 1.0 and 0.9 < m["sem_sim"] <= 1.0
     js = tmp_path / "m.json"
     res = run_cli("eval", str(out), "--target", str(demo_paths[1]), "--gt", str(out), "--json", str(js))
     assert res.returncode == 0, res.stderr

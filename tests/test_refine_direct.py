@@ -33,8 +33,8 @@ def test_report_energy_and_monotone_history(copied):
     assert all(b <= a for a, b in zip(hist, hist[1:]))
     assert energy["steps_accepted"] == len(hist) - 1 == len(energy["step_sizes"])
     assert energy["stop_reason"] in ("max_steps", "no_improvement", "zero_direction")
-    assert set(energy["terms"]["initial"]) == {"init", "smo", "curv", "pen"}
-    assert energy["sem"].startswith("off") and energy["pen"] == "vertices"
+    assert set(energy["terms"]["initial"]) == {"init", "smo", "curv", "pen", "sem"}
+    assert energy["sem"].startswith("on") and energy["pen"] == "vertices"
     _check_refined(pair, motion, out)
 
 

@@ -15,11 +15,11 @@ class EnergyConfig:
 
     ``dt`` is the time step of ``E_curv``'s acceleration (the report: 1/60 s);
     ``eps`` (m^2/s^4) keeps the acceleration norm differentiable at zero. A
-    weight of 0 switches a term off. ``sem`` stays 0 until a semantic
-    encoder exists (issue 6); reports say so.
+    weight of 0 switches a term off (E_sem is also off when no semantic
+    encoder is installed; reports say so).
     """
 
-    sem: float = 0.0
+    sem: float = 0.5
     init: float = 0.1
     pen: float = 2.0
     smo: float = 0.1

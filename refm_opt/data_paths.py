@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+
 
 def shared_data(arg: str | None = None) -> Path:
     """The shared data folder (holding ``cmu/``, ``mpfb2/``, ``characters/``); raises SystemExit if absent."""
@@ -17,6 +19,13 @@ def shared_data(arg: str | None = None) -> Path:
 def shared_clips(data: Path) -> list[Path]:
     """Every BVH clip of both CMU subsets, sorted."""
     return sorted((data / "cmu").glob("*/*.bvh"))
+
+
+def spread(items: list, n: int | None) -> list:
+    """``n`` items evenly spread over the list (all if ``n`` is None or at least its length)."""
+    if n is None or n >= len(items):
+        return items
+    return [items[int(i)] for i in np.linspace(0, len(items) - 1, n)]
 
 
 def character_files(data: Path, folder: Path, presets_only: bool = False) -> dict[str, Path]:

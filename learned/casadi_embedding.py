@@ -1,0 +1,138 @@
+"""The frozen encoder inside CasADi: a ``casadi.Callback`` with a reverse derivative by torch autograd.
+
+``EmbeddingCallback(Q (4J, T), R (3, T)) -> emb (D, W)``: window embeddings
+of the rotations ``Q`` (the energy's layout, ``energy.terms.clip_matrix``)
+and root ``R`` on one rig, computed in float32. Its reverse derivative
+(``nadj == 1``) is a second Callback that takes the adjoint seed of ``emb``
+and returns the vector-Jacobian products for ``Q`` and ``R``; it reuses the
+torch graph of the last forward evaluation when the inputs are the same
+(CasADi calls the forward and then the reverse on the same point when it
+evaluates a value with its gradient), and builds it otherwise.
+
+Torch runs on one thread inside the Callback: a batch of one window is too
+small to share, and a second torch thread spinning next to the thread pools
+of the E_pen term's neighbour search made E_sem several times slower.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+
+import casadi as ca
+import numpy as np
+import torch
+
+from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.skeleton import Skeleton
+
+
+@contextmanager
+def _one_thread():
+    before = torch.get_num_threads()
+    if before != 1:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        if before != 1:
+            torch.set_num_threads(before)
+
+
+class EmbeddingCallback(ca.Callback):
+    """See the module notes. ``sem`` is a ``learned.semantic.SemanticModel``."""
+
+    def __init__(self, sem, skeleton: Skeleton, mapping: RigMapping, frames: int, fps: float):
+        from learned.semantic import rig_inputs
+
+        ca.Callback.__init__(self)
+        self.sem, self.skeleton, self.fps = sem, skeleton, float(fps)
+        self.J, self.T = skeleton.num_joints, int(frames)
+        self.W, self.D = sem.num_windows(self.T, self.fps), sem.embed_dim
+        self.joints, self.rest = rig_inputs(skeleton, mapping)
+        self._graph = None  # (inputs key, q, r, emb) of the last forward evaluation
+        self._reverse = None  # CasADi keeps only a weak reference: hold the reverse Callback here
+        self.evaluations = {"forward": 0, "reverse": 0, "graph_reused": 0}
+        self.seconds = 0.0  # time spent in torch (forward and reverse), for benchmarks
+        self.construct("sem_embedding", {"enable_fd": False})
+
+    def get_n_in(self) -> int:
+        return 2
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ("Q", "R")[i]
+
+    def get_name_out(self, i: int) -> str:
+        return "emb"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(4 * self.J, self.T) if i == 0 else ca.Sparsity.dense(3, self.T)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.D, self.W)
+
+    def graph(self, Q: np.ndarray, R: np.ndarray, reuse: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Leaf tensors q (T, J, 4), r (T, 3) and embeddings (W, D) with their autograd graph at ``Q``, ``R``."""
+        key = (Q.tobytes(), R.tobytes())
+        if reuse and self._graph is not None and self._graph[0] == key:
+            self.evaluations["graph_reused"] += 1
+            return self._graph[1:]
+        q = torch.tensor(Q.T.reshape(self.T, self.J, 4), dtype=torch.float32, requires_grad=True)
+        r = torch.tensor(R.T, dtype=torch.float32, requires_grad=True)
+        with torch.enable_grad():
+            emb = self.sem.embed_rotations(self.skeleton, self.joints, self.rest, q, r, self.fps)
+        self._graph = (key, q, r, emb)
+        return q, r, emb
+
+    def eval(self, arg):
+        t0 = time.perf_counter()
+        self.evaluations["forward"] += 1
+        with _one_thread():
+            _, _, emb = self.graph(np.asarray(arg[0], dtype=np.float64), np.asarray(arg[1], dtype=np.float64))
+        out = [ca.DM(emb.detach().double().numpy().T)]
+        self.seconds += time.perf_counter() - t0
+        return out
+
+    def has_reverse(self, nadj: int) -> bool:
+        return nadj == 1
+
+    def get_reverse(self, nadj: int, name: str, inames, onames, opts):
+        self._reverse = _EmbeddingReverse(self, name, opts)
+        return self._reverse
+
+
+class _EmbeddingReverse(ca.Callback):
+    """``(Q, R, emb, adj_emb) -> (adj_Q, adj_R)`` of an ``EmbeddingCallback``."""
+
+    def __init__(self, forward: EmbeddingCallback, name: str, opts: dict):
+        ca.Callback.__init__(self)
+        self.forward = forward
+        self.construct(name, {**opts, "enable_fd": False})
+
+    def get_n_in(self) -> int:
+        return 4
+
+    def get_n_out(self) -> int:
+        return 2
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        f = self.forward
+        return f.get_sparsity_in(i) if i < 2 else f.get_sparsity_out(0)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return self.forward.get_sparsity_in(i)
+
+    def eval(self, arg):
+        t0 = time.perf_counter()
+        f = self.forward
+        f.evaluations["reverse"] += 1
+        with _one_thread():
+            q, r, emb = f.graph(np.asarray(arg[0], dtype=np.float64), np.asarray(arg[1], dtype=np.float64))
+            seed = torch.tensor(np.asarray(arg[3], dtype=np.float64).T, dtype=torch.float32)
+            gq, gr = torch.autograd.grad(emb, (q, r), seed, retain_graph=True)
+        out = [ca.DM(gq.double().numpy().reshape(f.T, 4 * f.J).T), ca.DM(gr.double().numpy().T)]
+        f.seconds += time.perf_counter() - t0
+        return out

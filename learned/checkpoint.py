@@ -1,0 +1,71 @@
+"""Encoder checkpoints: ``NAME.safetensors`` (weights) beside ``NAME.json`` (config and provenance).
+
+The JSON holds ``encoder`` (``EncoderConfig`` fields), ``training`` (what
+was trained on, including the training set's manifest hash) and any
+figures the trainer adds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from refm_opt.errors import InputError
+from refm_opt.io.atomic import atomic_write_text
+
+from learned.encoder import EncoderConfig, SemanticEncoderNet
+
+def _paths(path: str | Path) -> tuple[Path, Path]:
+    p = Path(path)
+    if p.suffix in (".safetensors", ".json"):
+        p = p.with_suffix("")
+    return p.with_name(p.name + ".safetensors"), p.with_name(p.name + ".json")
+
+
+def save_encoder(path: str | Path, model: SemanticEncoderNet, meta: dict) -> Path:
+    """Write weights and JSON (each atomically); returns the weights path."""
+    weights, info = _paths(path)
+    weights.parent.mkdir(parents=True, exist_ok=True)
+    tmp = weights.with_name(weights.name + ".tmp")
+    save_file({k: v.detach().contiguous() for k, v in model.state_dict().items()}, str(tmp))
+    os.replace(tmp, weights)
+    atomic_write_text(info, json.dumps({**meta, "encoder": model.cfg.to_dict()}, indent=2))
+    return weights
+
+
+def load_encoder(path: str | Path) -> tuple[SemanticEncoderNet, dict]:
+    """The frozen (eval mode, no grad) encoder and its JSON from ``path`` (with or without suffix)."""
+    weights, info = _paths(path)
+    for p in (weights, info):
+        if not p.is_file():
+            raise InputError("encoder checkpoint file missing", p)
+    try:
+        meta = json.loads(info.read_text(encoding="utf-8"))
+        cfg = EncoderConfig(**meta["encoder"])
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise InputError(f"bad encoder config: {exc}", info) from None
+    model = SemanticEncoderNet(cfg)
+    try:
+        model.load_state_dict(load_file(str(weights)))
+    except (RuntimeError, OSError, ValueError) as exc:
+        raise InputError(f"weights do not fit the config: {exc}", weights) from None
+    model.eval()
+    for p in model.parameters():
+        p.requires_grad_(False)
+    return model, meta
+
+
+def state_for_resume(model: SemanticEncoderNet, optimiser, scheduler, progress: dict) -> dict:
+    """Everything needed to continue training (for ``torch.save``)."""
+    return {"model": model.state_dict(), "optimiser": optimiser.state_dict(), "scheduler": scheduler.state_dict(),
+            "progress": progress, "encoder": model.cfg.to_dict()}
+
+
+def save_resume_state(path: Path, state: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)

@@ -1,0 +1,217 @@
+"""What the semantic encoder sees: body-joint features of a motion window, invariant to heading and place.
+
+The encoder reads the 22 canonical body joints (``BODY_JOINTS``), whatever
+the rig: a joint the rig lacks takes its nearest mapped ancestor's position.
+Positions come from forward kinematics (NumPy for data, torch for the
+differentiable E_sem path; both give the same numbers).
+
+Per window of frames ``P`` (T, 22, 3) in metres, with ``s`` the character's
+mean leg length (hip to knee to ankle, from the rest pose) and ``G`` the
+rotation about +Y that turns the facing direction at the window's first
+frame (``cross(left hip - right hip, up)``) onto +Z:
+
+- ``rel``: ``G (P_j - P_hips) / s``: the pose (3);
+- ``dir``: ``G`` times the unit bone direction from the parent (3), and for
+  the hips ``G (P_hips(t) - P_hips(0)) / s``, the root path (3);
+- ``vel``: ``G (P_j(t+1) - P_j(t)) * fps / s``, world velocity in leg
+  lengths per second (3; the last frame repeats the one before).
+
+The condition (the rest skeleton) per joint: the rest ``rel`` and the rest
+bone length over ``s`` (4). Heading and horizontal place do not change any
+feature, so the encoder needs no canonicaliser in front of it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from refm_opt.canonical import topology
+from refm_opt.kinematics import motion_world
+from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.skeleton import Motion, Skeleton
+
+BODY_JOINTS = tuple(n for n, g in zip(topology().names, topology().groups) if g == "body")
+BODY_PARENTS = tuple(-1 if topology().parents[topology().index[n]] < 0
+                     else BODY_JOINTS.index(topology().names[topology().parents[topology().index[n]]])
+                     for n in BODY_JOINTS)
+FEATURES = 9  # rel, dir, vel
+CONDITION_FEATURES = 4  # rest rel, rest bone length
+ENCODER_FPS = 60.0
+_LEGS = (("LeftUpLeg", "LeftLeg", "LeftFoot"), ("RightUpLeg", "RightLeg", "RightFoot"))
+_HIP_L, _HIP_R = BODY_JOINTS.index("LeftUpLeg"), BODY_JOINTS.index("RightUpLeg")
+
+
+def body_rig_joints(skeleton: Skeleton, mapping: RigMapping) -> np.ndarray:
+    """Rig joint index (22,) per body joint; a missing joint takes its nearest mapped ancestor's."""
+    canon = topology()
+    out = np.empty(len(BODY_JOINTS), dtype=np.int64)
+    for b, name in enumerate(BODY_JOINTS):
+        c = canon.index[name]
+        while mapping.to_rig[c] < 0 and canon.parents[c] >= 0:
+            c = canon.parents[c]
+        if mapping.to_rig[c] < 0:
+            raise ValueError(f"rig has no joint for canonical {name!r} nor any of its ancestors")
+        out[b] = mapping.to_rig[c]
+    return out
+
+
+def body_positions(skeleton: Skeleton, mapping: RigMapping, motion: Motion) -> np.ndarray:
+    """World positions (T, 22, 3), metres, of the body joints of ``motion`` on its rig."""
+    pos, _ = motion_world(skeleton, motion)
+    return pos[:, body_rig_joints(skeleton, mapping)]
+
+
+def rest_body_positions(skeleton: Skeleton, mapping: RigMapping) -> np.ndarray:
+    """Rest-pose positions (22, 3), metres, of the body joints."""
+    return skeleton.rest_world[0][body_rig_joints(skeleton, mapping)]
+
+
+def leg_length(rest: torch.Tensor) -> torch.Tensor:
+    """Mean hip-knee-ankle length (B,) of rest body positions (B, 22, 3)."""
+    total = 0.0
+    for chain in _LEGS:
+        idx = [BODY_JOINTS.index(n) for n in chain]
+        total = total + torch.linalg.norm(rest[:, idx[1:]] - rest[:, idx[:-1]], dim=-1).sum(-1)
+    return torch.clamp(total / len(_LEGS), min=1e-3)
+
+
+def _safe_unit(v: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
+    return v / torch.sqrt(torch.sum(v * v, dim=-1, keepdim=True) + eps**2)
+
+
+def _heading(P0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(fx, fz) (B,), the unit facing direction on the ground of frame positions (B, 22, 3): ``cross(left hip, +Y)``."""
+    left = P0[:, _HIP_L] - P0[:, _HIP_R]
+    fx, fz = -left[:, 2], left[:, 0]
+    n = torch.sqrt(fx * fx + fz * fz + 1e-12)
+    return fx / n, fz / n
+
+
+def _turn(v: torch.Tensor, fx: torch.Tensor, fz: torch.Tensor) -> torch.Tensor:
+    """Vectors (B, ..., 3) turned about +Y so that the facing direction (fx, 0, fz) becomes +Z."""
+    shape = (-1,) + (1,) * (v.dim() - 2)
+    fx, fz = fx.reshape(shape), fz.reshape(shape)
+    x, y, z = v.unbind(-1)
+    return torch.stack([fz * x - fx * z, y, fx * x + fz * z], dim=-1)
+
+
+def window_features(P: torch.Tensor, rest: torch.Tensor, fps: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Features of windows of body positions (see module notes).
+
+    Parameters
+    ----------
+    P : (B, T, 22, 3) tensor, metres, world positions (Y up).
+    rest : (B, 22, 3) tensor, metres, rest positions of the same rigs.
+    fps : frames per second of ``P``.
+
+    Returns
+    -------
+    features : (B, T, 22, 9) tensor
+    condition : (B, 22, 4) tensor
+    """
+    B, T = P.shape[:2]
+    s = leg_length(rest)[:, None, None, None]  # (B, 1, 1, 1)
+    fx, fz = _heading(P[:, 0])
+    rot = lambda v: _turn(v, fx, fz)
+    hips = P[:, :, :1]
+    rel = rot(P - hips) / s
+    parents = torch.as_tensor([max(p, 0) for p in BODY_PARENTS])
+    bones = _safe_unit(rot(P - P[:, :, parents]), 1e-4 * s)
+    path = rot(hips - P[:, :1, :1]) / s
+    direction = torch.cat([path, bones[:, :, 1:]], dim=2)
+    if T > 1:
+        vel = torch.diff(P, dim=1)
+        vel = torch.cat([vel, vel[:, -1:]], dim=1)
+    else:
+        vel = torch.zeros_like(P)
+    vel = rot(vel) * fps / s
+    features = torch.cat([rel, direction, vel], dim=-1)
+    s_rest = s[:, 0]  # (B, 1, 1)
+    rest_rel = (rest - rest[:, :1]) / s_rest
+    rest_len = torch.linalg.norm(rest - rest[:, parents], dim=-1, keepdim=True) / s_rest
+    return features, torch.cat([rest_rel, rest_len], dim=-1)
+
+
+def resample_frames(P: torch.Tensor, fps: float, target_fps: float = ENCODER_FPS) -> torch.Tensor:
+    """Linear resampling (differentiable) of positions (T, ...) from ``fps`` to ``target_fps`` over the same span."""
+    T = P.shape[0]
+    if T < 2 or abs(fps - target_fps) < 1e-9:
+        return P
+    n = int(np.floor((T - 1) * target_fps / fps + 1e-6)) + 1
+    t = torch.arange(n, dtype=P.dtype) * (fps / target_fps)
+    i0 = torch.clamp(t.floor().long(), max=T - 2)
+    w = (t - i0.to(P.dtype)).reshape((n,) + (1,) * (P.dim() - 1))
+    return P[i0] * (1 - w) + P[i0 + 1] * w
+
+
+def window_starts(T: int, size: int) -> list[int]:
+    """Starts of the windows of ``size`` frames tiling ``T`` frames (the last one ends at T; one if T <= size)."""
+    if T <= size:
+        return [0]
+    starts = list(range(0, T - size + 1, size))
+    if starts[-1] != T - size:
+        starts.append(T - size)
+    return starts
+
+
+def clip_windows(P: torch.Tensor, size: int) -> torch.Tensor:
+    """Windows (W, min(T, size), 22, 3) of positions (T, 22, 3), tiled by ``window_starts``."""
+    starts = window_starts(P.shape[0], size)
+    n = min(P.shape[0], size)
+    return torch.stack([P[a:a + n] for a in starts])
+
+
+def torch_forward_positions(skeleton: Skeleton, joints: np.ndarray, rotations: torch.Tensor,
+                            root: torch.Tensor) -> torch.Tensor:
+    """Differentiable world positions (T, len(joints), 3) of rig ``joints`` (skeleton offsets).
+
+    ``rotations`` (T, J, 4) local wxyz quaternions (normalised here), ``root`` (T, 3) metres.
+    Only the ancestors of ``joints`` are computed, level by level.
+    """
+    parents = skeleton.parents
+    need = set()
+    for j in joints:
+        j = int(j)
+        while j >= 0 and j not in need:
+            need.add(j)
+            j = int(parents[j])
+    depth = {}
+    for j in sorted(need):  # parents come before children
+        depth[j] = 0 if parents[j] < 0 else depth[int(parents[j])] + 1
+    order = sorted(need)
+    slot = {j: k for k, j in enumerate(order)}
+    q = rotations[:, order]
+    R = _quat_to_matrix(q / torch.linalg.norm(q, dim=-1, keepdim=True))  # (T, n, 3, 3) of the needed joints
+    offsets = torch.tensor(np.array(skeleton.offsets), dtype=rotations.dtype)
+    T = rotations.shape[0]
+    world_R: dict[int, torch.Tensor] = {}
+    world_p: dict[int, torch.Tensor] = {}
+    for level in range(max(depth.values()) + 1):
+        js = [j for j in order if depth[j] == level]
+        if level == 0:  # the root (joint 0) sits at ``root``
+            world_R[0], world_p[0] = R[:, slot[0]], root
+            continue
+        ps = [int(parents[j]) for j in js]
+        PR = torch.stack([world_R[p] for p in ps], 1)  # (T, n, 3, 3)
+        Pp = torch.stack([world_p[p] for p in ps], 1)
+        pos = Pp + torch.sum(PR * offsets[js][None, :, None, :], dim=-1)
+        rot = _matmul3(PR, R[:, [slot[j] for j in js]])
+        for k, j in enumerate(js):
+            world_R[j], world_p[j] = rot[:, k], pos[:, k]
+    return torch.stack([world_p[int(j)] for j in joints], 1).reshape(T, len(joints), 3)
+
+
+def _matmul3(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """Products (..., 3, 3) of 3x3 matrices by broadcasting (faster than batched matmul for tiny matrices)."""
+    return torch.sum(A[..., :, :, None] * B[..., None, :, :], dim=-2)
+
+
+def _quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) of unit wxyz quaternions (..., 4)."""
+    w, x, y, z = q.unbind(-1)
+    return torch.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ], -1).reshape(q.shape[:-1] + (3, 3))

@@ -1,0 +1,103 @@
+"""The frozen encoder applied to clips: window embeddings, Sem_sim, and the CasADi E_sem embedding.
+
+A clip of any length and frame rate is resampled (linearly) to 60 fps and
+tiled into the encoder's windows (``window_frames``, the last one ending at
+the clip's end; a shorter clip is one shorter window). Its embedding is the
+(W, D) stack of window embeddings; Sem_sim of two clips with the same frames
+is the mean over windows of their cosine similarity
+(``evaluation.motion_metrics.semantic_similarity``), and
+``E_sem = 1 - Sem_sim`` (``refm_opt.energy.energy``).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.skeleton import Motion, Skeleton
+
+from learned.checkpoint import load_encoder
+from learned.shipped import shipped_encoder_path
+from learned.encoder import SemanticEncoderNet
+from learned.features import (
+    ENCODER_FPS,
+    body_positions,
+    body_rig_joints,
+    clip_windows,
+    rest_body_positions,
+    resample_frames,
+    torch_forward_positions,
+    window_features,
+    window_starts,
+)
+
+
+class SemanticModel:
+    """A frozen encoder with the window length it was trained on.
+
+    Parameters
+    ----------
+    model : the encoder (eval mode).
+    window_frames : window length at 60 fps.
+    name : where it came from (for reports).
+    """
+
+    def __init__(self, model: SemanticEncoderNet, window_frames: int, name: str = "encoder"):
+        self.model = model
+        self.window_frames = int(window_frames)
+        self.name = name
+        self.embed_dim = model.cfg.embed_dim
+        self._functions: dict = {}
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path) -> "SemanticModel":
+        model, meta = load_encoder(path)
+        name = f"{Path(path).with_suffix('').name} (training set {meta['training']['manifest_hash'][:12]})"
+        return cls(model, meta["training"]["window_frames"], name)
+
+    def num_windows(self, frames: int, fps: float) -> int:
+        """How many windows a clip of ``frames`` at ``fps`` is tiled into."""
+        n = frames if frames < 2 or abs(fps - ENCODER_FPS) < 1e-9 else int(np.floor((frames - 1) * ENCODER_FPS / fps + 1e-6)) + 1
+        return len(window_starts(n, self.window_frames))
+
+    def embed_positions(self, positions: torch.Tensor, rest: torch.Tensor, fps: float) -> torch.Tensor:
+        """Window embeddings (W, D) of body positions (T, 22, 3) with rest positions (22, 3); differentiable."""
+        P = clip_windows(resample_frames(positions, fps), self.window_frames)
+        features, condition = window_features(P, rest[None].expand(P.shape[0], -1, -1), ENCODER_FPS)
+        return self.model(features, condition)
+
+    def embed(self, skeleton: Skeleton, mapping: RigMapping, motion: Motion) -> np.ndarray:
+        """Window embeddings (W, D), float64, of ``motion`` on its rig (unit rows)."""
+        P = torch.as_tensor(body_positions(skeleton, mapping, motion), dtype=torch.float32)
+        rest = torch.as_tensor(rest_body_positions(skeleton, mapping), dtype=torch.float32)
+        with torch.no_grad():
+            return self.embed_positions(P, rest, motion.fps).double().numpy()
+
+    def embedding_function(self, skeleton: Skeleton, mapping: RigMapping, frames: int, fps: float):
+        """CasADi Function ``(Q (4J, T), R (3, T)) -> emb (D, W)`` with a torch reverse derivative (cached)."""
+        from learned.casadi_embedding import EmbeddingCallback
+
+        key = (skeleton, frames, float(fps))
+        if key not in self._functions:
+            self._functions[key] = EmbeddingCallback(self, skeleton, mapping, frames, fps)
+        return self._functions[key]
+
+    def embed_rotations(self, skeleton: Skeleton, joints: np.ndarray, rest: torch.Tensor, rotations: torch.Tensor,
+                        root: torch.Tensor, fps: float) -> torch.Tensor:
+        """Window embeddings (W, D) from local rotations (T, J, 4) and root (T, 3) by torch FK; differentiable."""
+        return self.embed_positions(torch_forward_positions(skeleton, joints, rotations, root), rest, fps)
+
+
+@lru_cache(maxsize=1)
+def shipped_semantic_model() -> SemanticModel:
+    """The encoder that ships with the package."""
+    return SemanticModel.from_checkpoint(shipped_encoder_path())
+
+
+def rig_inputs(skeleton: Skeleton, mapping: RigMapping) -> tuple[np.ndarray, torch.Tensor]:
+    """Body rig joints (22,) and their rest positions (22, 3) as float32 tensor."""
+    return body_rig_joints(skeleton, mapping), torch.as_tensor(rest_body_positions(skeleton, mapping), dtype=torch.float32)

@@ -1,0 +1,154 @@
+"""Supervised contrastive pretraining of the semantic encoder.
+
+Batches take ``identities_per_batch`` training identities and
+``views_per_identity`` views of each (other characters or the other
+initialisation), so every anchor has positives. Adam at ``lr`` with cosine
+decay to ``lr_min`` over all steps; after every epoch the validation loss
+(a fixed, seeded batch of every validation identity) is measured, the
+checkpoint with the lowest one is kept (``out/encoder.safetensors`` +
+``.json``) and ``out/resume.pt`` lets an interrupted run continue where it
+stopped (``resume=True``).
+
+Default budget (``TrainConfig()``, 2 cores): about 14k views of ~430
+identities (64 CMU clips, 33 views each), 60 epochs of 11 batches of 128
+windows, about 20 minutes. ``QUICK`` trains a few steps for tests.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from learned.checkpoint import save_encoder, save_resume_state, state_for_resume
+from learned.contrastive import supervised_contrastive_loss
+from learned.encoder import EncoderConfig, SemanticEncoderNet
+from learned.features import ENCODER_FPS, window_features
+from learned.training_set import TrainingSet
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation settings (the report: Adam 1e-3, cosine to 1e-6, temperature 0.1)."""
+
+    epochs: int = 60
+    identities_per_batch: int = 32
+    views_per_identity: int = 4
+    lr: float = 1e-3
+    lr_min: float = 1e-6
+    temperature: float = 0.1
+    seed: int = 0
+    threads: int = 2
+
+
+QUICK = TrainConfig(epochs=8, identities_per_batch=4, views_per_identity=3)
+
+
+def batch_tensors(ts: TrainingSet, views: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Features (B, T, 22, 9), condition (B, 22, 4) and identity labels (B,) of the given views."""
+    P = torch.as_tensor(ts.positions[views])
+    rest = torch.as_tensor(ts.rest[views])
+    features, condition = window_features(P, rest, ENCODER_FPS)
+    return features, condition, torch.as_tensor(ts.identity[views])
+
+
+def sample_views(ts: TrainingSet, identities: np.ndarray, per_identity: int, rng: np.random.Generator) -> np.ndarray:
+    """``per_identity`` distinct views (fewer if an identity has fewer) of each identity, concatenated."""
+    out = []
+    for i in identities:
+        views = np.flatnonzero(ts.identity == i)
+        out.append(rng.choice(views, size=min(per_identity, views.size), replace=False))
+    return np.concatenate(out)
+
+
+def _split_identities(ts: TrainingSet, split: str) -> np.ndarray:
+    return np.unique(ts.identity[ts.views(split)])
+
+
+def validation_loss(model: SemanticEncoderNet, ts: TrainingSet, views: np.ndarray, temperature: float) -> float:
+    """The contrastive loss of ``views`` in one batch, without gradients."""
+    model.eval()
+    with torch.no_grad():
+        f, c, y = batch_tensors(ts, views)
+        loss = float(supervised_contrastive_loss(model(f, c), y, temperature))
+    model.train()
+    return loss
+
+
+def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | None = None,
+                  config: TrainConfig = TrainConfig(), resume: bool = True, progress: bool = True) -> dict:
+    """Train, keep the best checkpoint in ``out``; returns ``{"history", "initial_val_loss", "best"}``.
+
+    ``history`` has one entry per epoch: ``epoch``, ``train_loss`` (mean over its batches), ``val_loss``,
+    ``lr``, ``seconds``.
+    """
+    encoder = encoder or EncoderConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    train_ids = _split_identities(ts, "train")
+    val_ids = _split_identities(ts, "val")
+    if train_ids.size < 2 or val_ids.size < 1:
+        raise ValueError(f"need at least 2 training and 1 validation identities, got {train_ids.size} and {val_ids.size}")
+    val_views = sample_views(ts, val_ids, config.views_per_identity, np.random.default_rng(config.seed + 1))
+    model = SemanticEncoderNet(encoder)
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
+    per_epoch = int(np.ceil(train_ids.size / config.identities_per_batch))
+    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=config.epochs * per_epoch, eta_min=config.lr_min)
+    state = {"epoch": 0, "history": [], "best_val": float("inf"), "best_epoch": -1,
+             "initial_val_loss": validation_loss(model, ts, val_views, config.temperature)}
+    resume_path = out / "resume.pt"
+    meta = {"training": {"train": asdict(config), "manifest_hash": ts.manifest_hash, "views": int(ts.positions.shape[0]),
+                         "identities": {s: int(_split_identities(ts, s).size) for s in ("train", "val", "test")},
+                         "window_frames": int(ts.positions.shape[1])}}
+    if resume and resume_path.is_file():
+        saved = torch.load(resume_path, weights_only=False)
+        if saved["encoder"] == encoder.to_dict() and saved["progress"].get("meta") == meta:
+            model.load_state_dict(saved["model"])
+            optimiser.load_state_dict(saved["optimiser"])
+            scheduler.load_state_dict(saved["scheduler"])
+            state = saved["progress"]
+            log.info("resuming at epoch %d", state["epoch"])
+        else:
+            log.warning("%s is from another configuration or training set: starting afresh", resume_path)
+    state["meta"] = meta
+    model.train()
+    bar = tqdm(total=config.epochs, initial=state["epoch"], desc="encoder", unit="epoch", disable=not progress)
+    while state["epoch"] < config.epochs:
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(config.seed + 1000 + state["epoch"])
+        order = rng.permutation(train_ids)
+        losses = []
+        for b in range(per_epoch):
+            ids = order[b * config.identities_per_batch:(b + 1) * config.identities_per_batch]
+            if ids.size < 2:  # a lone identity has no negatives
+                ids = np.concatenate([ids, rng.choice(np.setdiff1d(train_ids, ids), 1)])
+            f, c, y = batch_tensors(ts, sample_views(ts, ids, config.views_per_identity, rng))
+            loss = supervised_contrastive_loss(model(f, c), y, config.temperature)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            scheduler.step()
+            losses.append(loss.item())
+        val = validation_loss(model, ts, val_views, config.temperature)
+        state["epoch"] += 1
+        entry = {"epoch": state["epoch"], "train_loss": float(np.mean(losses)), "val_loss": val,
+                 "lr": scheduler.get_last_lr()[0], "seconds": time.perf_counter() - t0}
+        state["history"].append(entry)
+        if val < state["best_val"]:
+            state["best_val"], state["best_epoch"] = val, state["epoch"]
+            save_encoder(out / "encoder", model, {**meta, "best": {"epoch": state["epoch"], "val_loss": val}})
+        save_resume_state(resume_path, state_for_resume(model, optimiser, scheduler, state))
+        bar.set_postfix(train=f"{entry['train_loss']:.3f}", val=f"{val:.3f}")
+        bar.update()
+    bar.close()
+    return {"history": state["history"], "initial_val_loss": state["initial_val_loss"],
+            "best": {"epoch": state["best_epoch"], "val_loss": state["best_val"]}}

@@ -1,0 +1,210 @@
+"""The encoder's training set: the same motion windows on many characters, cached with a manifest.
+
+Each clip is resampled to ``fps`` and retargeted whole onto every character
+by each initialisation (``copy``, ``ik``), through the same pipeline as
+``refm retarget``; the source on its own skeleton is one more view. The
+body-joint positions (``learned.features``) are cut into non-overlapping
+windows of ``window_frames``; a motion identity is (clip, window). The
+heading needs no canonicalisation here: the features are heading-free.
+
+Splits are by clip (``split="clip"``: the windows of a held-out clip never
+meet training), or by window for tiny sets (``split="window"``). One
+``.npz`` per clip is written atomically under ``cache/clips``; the manifest
+(``cache/manifest.json``) holds the hash of the inputs (clip bytes,
+character rest skeletons, this configuration), so an unchanged set is
+loaded, not rebuilt, and an interrupted build resumes clip by clip.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from refm_opt.errors import InputError
+from refm_opt.io.atomic import atomic_write_text
+from refm_opt.io.loaders import LoadedTarget, load_clip
+from refm_opt.pipeline import RetargetOptions, retarget
+
+from learned.features import body_positions, rest_body_positions
+
+log = logging.getLogger(__name__)
+FORMAT_VERSION = 1
+SPLITS = ("train", "val", "test")
+
+
+@dataclass(frozen=True)
+class TrainingSetConfig:
+    """How the set is cut and split."""
+
+    window_frames: int = 60
+    fps: float = 60.0
+    inits: tuple[str, ...] = ("copy", "ik")
+    split: str = "clip"  # "clip" or "window"
+    val_fraction: float = 0.1
+    test_fraction: float = 0.1
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class TrainingSet:
+    """N windows (views) of body positions with their labels.
+
+    Attributes
+    ----------
+    positions : (N, T, 22, 3) float32, metres
+    rest : (N, 22, 3) float32, metres, rest positions of the view's rig
+    identity : (N,) int, motion identity (clip, window) index into ``identities``
+    character : (N,) int, index into ``characters`` (the source skeleton is ``source:<clip folder>``)
+    init : (N,) int, index into ``inits`` (``source`` for the source view)
+    split : (number of identities,) int, index into ``SPLITS``
+    """
+
+    positions: np.ndarray
+    rest: np.ndarray
+    identity: np.ndarray
+    character: np.ndarray
+    init: np.ndarray
+    split: np.ndarray
+    identities: tuple[str, ...]
+    characters: tuple[str, ...]
+    inits: tuple[str, ...]
+    manifest_hash: str
+
+    def views(self, split: str) -> np.ndarray:
+        """Indices (n,) of the views whose identity is in ``split``."""
+        return np.flatnonzero(self.split[self.identity] == SPLITS.index(split))
+
+
+def _file_digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _character_digest(target: LoadedTarget) -> str:
+    sk = target.skeleton
+    h = hashlib.sha256("|".join(sk.names).encode())
+    h.update(np.ascontiguousarray(sk.offsets, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(sk.rest_rotations, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def manifest_of(clips: list[Path], characters: dict[str, LoadedTarget], config: TrainingSetConfig) -> dict:
+    """The inputs of a set: clip digests, character digests, the configuration and the format version."""
+    return {
+        "format": FORMAT_VERSION,
+        "config": asdict(config),
+        "clips": {f"{p.parent.name}/{p.name}": _file_digest(p) for p in clips},
+        "characters": {name: _character_digest(t) for name, t in sorted(characters.items())},
+    }
+
+
+def _digest(obj: dict) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
+
+
+def clip_views(clip_path: Path, characters: dict[str, LoadedTarget], config: TrainingSetConfig) -> dict:
+    """Windows of one clip on every character and init: arrays for ``np.savez`` (see ``TrainingSet``)."""
+    clip = load_clip(clip_path)
+    views, rests, names, inits = [], [], [], []
+    source_added = False
+    for name, target in characters.items():
+        for init in config.inits:
+            result = retarget(clip, target, RetargetOptions(init=init, fps=config.fps))
+            if not source_added:
+                src = result.pair.source
+                views.append(body_positions(src.skeleton, src.mapping, src.motion))
+                rests.append(rest_body_positions(src.skeleton, src.mapping))
+                names.append(f"source:{clip_path.parent.name}")
+                inits.append("source")
+                source_added = True
+            tgt = result.pair.target
+            views.append(body_positions(tgt.skeleton, tgt.mapping, result.motion))
+            rests.append(rest_body_positions(tgt.skeleton, tgt.mapping))
+            names.append(name)
+            inits.append(init)
+    T = views[0].shape[0]
+    W = config.window_frames
+    n = T // W
+    pos = np.stack(views)[:, :n * W].reshape(len(views), n, W, *views[0].shape[1:])
+    return {"positions": pos.astype(np.float32), "rest": np.stack(rests).astype(np.float32),
+            "characters": np.array(names), "inits": np.array(inits)}
+
+
+def _split_identities(keys: list[tuple[str, int]], config: TrainingSetConfig) -> np.ndarray:
+    """Split index (n,) per identity (clip, window): by clip or by window, seeded."""
+    rng = np.random.default_rng(config.seed)
+    units = sorted({k[0] for k in keys}) if config.split == "clip" else sorted(set(keys))
+    order = rng.permutation(len(units))
+    n_test = max(1, int(round(config.test_fraction * len(units))))
+    n_val = max(1, int(round(config.val_fraction * len(units))))
+    if len(units) < n_test + n_val + 1:
+        raise InputError(f"{len(units)} {config.split}s cannot be split into train, validation and test")
+    split_of = {}
+    for rank, i in enumerate(order):
+        split_of[units[i]] = 2 if rank < n_test else (1 if rank < n_test + n_val else 0)
+    return np.array([split_of[k[0] if config.split == "clip" else k] for k in keys], dtype=np.int64)
+
+
+def build_training_set(clips: list[Path], characters: dict[str, LoadedTarget], cache: str | Path,
+                       config: TrainingSetConfig = TrainingSetConfig(), progress: bool = True) -> TrainingSet:
+    """Build (or load, when the manifest matches) the training set of ``clips`` x ``characters``.
+
+    Parameters
+    ----------
+    clips : source clip files (BVH, glTF).
+    characters : name -> target (skeleton; mesh optional).
+    cache : folder for the per-clip files and the manifest.
+    """
+    if config.split not in ("clip", "window"):
+        raise InputError(f"unknown split {config.split!r}; use 'clip' or 'window'")
+    if not clips or not characters:
+        raise InputError("the training set needs at least one clip and one character")
+    cache = Path(cache)
+    (cache / "clips").mkdir(parents=True, exist_ok=True)
+    manifest = manifest_of(clips, characters, config)
+    digest = _digest(manifest)
+    per_clip = {}
+    for p in tqdm(clips, desc="training set", unit="clip", disable=not progress):
+        key = f"{p.parent.name}/{p.name}"
+        file = cache / "clips" / f"{p.parent.name}__{p.stem}_{_digest({**manifest, 'clips': manifest['clips'][key]})[:12]}.npz"
+        if not file.is_file():
+            arrays = clip_views(p, characters, config)
+            tmp = file.with_suffix(".tmp.npz")
+            np.savez(tmp, **arrays)
+            os.replace(tmp, file)
+        per_clip[key] = file
+    atomic_write_text(cache / "manifest.json", json.dumps({**manifest, "hash": digest}, indent=1))
+    return _assemble(per_clip, config, digest)
+
+
+def _assemble(per_clip: dict[str, Path], config: TrainingSetConfig, digest: str) -> TrainingSet:
+    pos, rest, ident, char, init, keys = [], [], [], [], [], []
+    char_names: dict[str, int] = {}
+    init_names: dict[str, int] = {}
+    for key, file in per_clip.items():
+        with np.load(file) as z:
+            P, R = z["positions"], z["rest"]
+            cs = [char_names.setdefault(str(c), len(char_names)) for c in z["characters"]]
+            ins = [init_names.setdefault(str(i), len(init_names)) for i in z["inits"]]
+        V, n = P.shape[:2]
+        for w in range(n):
+            ident.extend([len(keys)] * V)
+            keys.append((key, w))
+            pos.append(P[:, w])
+            rest.append(R)
+            char.extend(cs)
+            init.extend(ins)
+    if not keys:
+        raise InputError(f"no clip is longer than one window ({config.window_frames} frames at {config.fps} fps)")
+    return TrainingSet(
+        positions=np.concatenate(pos), rest=np.concatenate(rest), identity=np.array(ident),
+        character=np.array(char), init=np.array(init), split=_split_identities(keys, config),
+        identities=tuple(f"{k}#{w}" for k, w in keys), characters=tuple(char_names), inits=tuple(init_names),
+        manifest_hash=digest,
+    )

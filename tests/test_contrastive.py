@@ -1,0 +1,57 @@
+"""The supervised contrastive loss against a hand-computed batch, and the held-out statistics."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from learned.contrastive import supervised_contrastive_loss
+from learned.heldout import embedding_statistics
+
+
+def _by_hand(z, labels, tau):
+    """The report's formula written out with loops (positives averaged inside the log, self in the denominator)."""
+    n = len(z)
+    dot = lambda a, b: sum(x * y for x, y in zip(a, b))
+    losses = []
+    for i in range(n):
+        pos = [p for p in range(n) if p != i and labels[p] == labels[i]]
+        if not pos:
+            continue
+        denominator = sum(math.exp(dot(z[i], z[a]) / tau) for a in range(n))
+        mean_pos = sum(math.exp(dot(z[i], z[p]) / tau) for p in pos) / len(pos)
+        losses.append(-math.log(mean_pos / denominator))
+    return sum(losses) / len(losses)
+
+
+def test_loss_matches_hand_computation():
+    s = 1 / math.sqrt(2)
+    z = [(1.0, 0.0), (s, s), (0.0, 1.0), (-1.0, 0.0), (0.6, 0.8)]
+    labels = [0, 0, 1, 1, 2]  # the last anchor has no positive: left out of the mean
+    for tau in (0.1, 0.5):
+        got = supervised_contrastive_loss(torch.tensor(z, dtype=torch.float64), torch.tensor(labels), tau)
+        assert float(got) == pytest.approx(_by_hand(z, labels, tau), rel=1e-12)
+
+
+def test_loss_falls_as_positives_gather():
+    labels = torch.tensor([0, 0, 1, 1])
+    apart = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+    together = torch.tensor([[1.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [-1.0, 0.0]])
+    assert supervised_contrastive_loss(together, labels) < supervised_contrastive_loss(apart, labels)
+
+
+def test_loss_needs_a_positive():
+    with pytest.raises(ValueError, match="positive"):
+        supervised_contrastive_loss(torch.eye(3), torch.tensor([0, 1, 2]))
+
+
+def test_embedding_statistics_of_constructed_classes():
+    z = np.array([[1.0, 0, 0], [1.0, 0, 0], [0, 1.0, 0], [0, 1.0, 0]])
+    stats = embedding_statistics(z, identity=np.array([0, 0, 1, 1]), character=np.array([0, 1, 0, 1]))
+    assert stats["positive_cos"] == pytest.approx(1.0)
+    assert stats["negative_cos"] == pytest.approx(0.0)
+    assert stats["negative_cos_same_character"] == pytest.approx(0.0)
+    assert stats["intra_distance"] == pytest.approx(0.0, abs=1e-12)
+    assert stats["inter_distance"] == pytest.approx(math.sqrt(2))
+    assert stats["separation_ratio"] == pytest.approx(1.0)
