@@ -4,11 +4,16 @@ Starting from the copied rotations (``copy_init``):
 
 1. **Root**: with ``k`` = target / source leg length (thigh + shin, both
    sides averaged, reference poses), the hips follow ``x_t = k x_s``,
-   ``z_t = k z_s`` (stride follows leg length) and ``y_t = c_t + k (y_s -
-   c_s)`` (vertical motion kept in shape; ``c`` the foot contact clearances
-   as in copy).
-2. **Feet**: each ankle's target is the source ankle mapped the same way
-   (its own clearance). Contacts are detected on the source's ankle (heel)
+   ``z_t = k z_s`` (stride follows leg length) and ``y_t = c_t + H_t + k
+   (y_s - c_s - H_s)``: the vertical motion about standing is kept in shape
+   and scaled by ``k``, and standing maps to standing (``H`` the rest hips
+   height above the feet, ``c`` the foot contact clearances, as in copy).
+   Scaling the whole height by ``k`` would bend the knees of a target whose
+   hips sit higher above its legs than the source's, even when it stands.
+2. **Feet**: each ankle's free target is the copied ankle horizontally (the
+   source's leg directions on the target's own bones, about the mapped
+   hips) and the source ankle's height mapped like the hips' (about its own
+   clearance). Contacts are detected on the source's ankle (heel)
    and toe joints (``contacts``); during a heel contact the ankle is
    pinned, during a toe-only contact the toe is (the ankle then follows
    the copied foot orientation around it), fading in and out over
@@ -18,11 +23,17 @@ Starting from the copied rotations (``copy_init``):
    of reach, the hips are lowered just enough (a temporal max filter and a
    box average keep that smooth); where the floor lifts both feet, the hips
    rise by the smaller lift instead of the knees bending.
-3. **Hands**: each hand's target is the target shoulder plus ``k_arm``
-   times the source's shoulder-to-hand vector (``k_arm`` the arm length
-   ratio). Where the source has a hand close to the other hand, the head,
-   the chest or the hips (within ``0.05-0.12`` x hips height, smoothstep),
-   the target keeps that relation scaled by the hips-height ratio instead.
+3. **Hands**: each hand's free target is the copied wrist (the source's
+   arm directions on the target's own bones, about its shoulder). Where the
+   source has a hand close to the other hand, the head, the chest or the
+   hips (within ``0.05-0.12`` x hips height, smoothstep), the target keeps
+   that relation scaled by the hips-height ratio instead.
+
+   Free targets at the source's shoulder-to-wrist and hip-to-ankle vectors
+   scaled by whole-limb length ratios were tried first: over 16 clips x 8
+   presets they raised Pen by 0.3% and Pen strict by 5% against copy (the
+   hands of wide targets went into the thighs) and lowered Sem_sim by 2%;
+   the copied free targets change neither, with the same foot skating cut.
 4. **Two-bone IK** (``two_bone_ik``) on each leg and arm keeps the copied
    knee and elbow swivel and the foot and hand world orientation.
 
@@ -161,6 +172,9 @@ def _plan_foot(pair: RigPair, mapper: _Mapper, side: str, cs: Chain, ct: Chain, 
     (the foot rolls onto the toe): it leaves the heel contact, and the toe contact, if any, takes over.
     """
     free = mapper.joint(cs.end, ct.end)
+    # Horizontally the free ankle is the copied one: the source's leg directions on the target's own thighs and
+    # shins (each bone scaled by its own length) about the hips that follow the source scaled by k.
+    free[:, [0, 2]] = t_pos[:, ct.end][:, [0, 2]]
     T = free.shape[0]
     floor_ankle = mapper.floor(cs.end, ct.end)
     toe_s, toe_t = pair.source.mapping.rig_index(side + "ToeBase"), pair.target.mapping.rig_index(side + "ToeBase")
@@ -213,10 +227,9 @@ def _hips_drop(t_pos: np.ndarray, legs: list[tuple[Chain, np.ndarray]], window: 
 
 def _hand_targets(pair: RigPair, s_pos: np.ndarray, t_pos: np.ndarray, arms: list[tuple[str, Chain, Chain]],
                   options: IKOptions) -> dict[str, np.ndarray]:
-    """Wrist target (T, 3) per side: shoulder-relative reach, blended into close hand relations."""
-    k_arm = _ratio(pair, arms)
+    """Wrist target (T, 3) per side: the copied wrist, blended into close hand relations."""
     k_h = pair.target_ref.hips_height / pair.source_ref.hips_height
-    free = {side: t_pos[:, ct.root] + k_arm * (s_pos[:, cs.end] - s_pos[:, cs.root]) for side, cs, ct in arms}
+    free = {side: t_pos[:, ct.end].copy() for side, _, ct in arms}
     if not options.hand_relations:
         return free
     r_full, r_none = (r * pair.source_ref.hips_height for r in options.relation_radius)
@@ -258,7 +271,9 @@ def _base(pair: RigPair, motion: Motion, options: IKOptions):
     c_s = contact_clearance(s_pos, src.mapping)
     c_t = target_clearance(pair, foot_indices(tgt.mapping), c_s, k)
     hips_s = s_pos[:, src.mapping.rig_index("Hips")]
-    hips_t = np.stack((k * hips_s[:, 0], c_t + k * (hips_s[:, 1] - c_s), k * hips_s[:, 2]), axis=-1)
+    # Standing maps to standing (the rest hips heights H), the vertical motion about it scales by k.
+    h_s, h_t = pair.source_ref.hips_height, pair.target_ref.hips_height
+    hips_t = np.stack((k * hips_s[:, 0], c_t + h_t + k * (hips_s[:, 1] - c_s - h_s), k * hips_s[:, 2]), axis=-1)
     root = root_from_hips(tgt.skeleton, tgt.mapping, rotations, hips_t)
     t_pos, _ = forward_kinematics(tgt.skeleton, rotations, root)
     leg_s = _limb_length(pair.source_ref.positions, [s for _, s, _ in legs]) if legs else pair.source_ref.hips_height
