@@ -44,7 +44,7 @@ def projection_plot(z: np.ndarray, identity: np.ndarray, path: Path, max_identit
     cmap = plt.get_cmap("tab20")
     for k, ident in enumerate(shown):
         sel = identity == ident
-        ax.scatter(xy[sel, 0], xy[sel, 1], s=12, color=cmap(k % 20), label=str(ident))
+        ax.scatter(xy[sel, 0], xy[sel, 1], s=12, color=cmap(k % 20))
     ax.set_title(f"held-out embeddings (PCA), {shown.size} motions x their characters")
     ax.set_xlabel("PC 1")
     ax.set_ylabel("PC 2")

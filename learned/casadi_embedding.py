@@ -5,9 +5,10 @@ of the rotations ``Q`` (the energy's layout, ``energy.terms.clip_matrix``)
 and root ``R`` on one rig, computed in float32. Its reverse derivative
 (``nadj == 1``) is a second Callback that takes the adjoint seed of ``emb``
 and returns the vector-Jacobian products for ``Q`` and ``R``; it reuses the
-torch graph of the last forward evaluation when the inputs are the same
-(CasADi calls the forward and then the reverse on the same point when it
-evaluates a value with its gradient), and builds it otherwise.
+torch graph of a recent forward evaluation at the same inputs (CasADi calls
+the forward and then the reverse on the same point when it evaluates a value
+with its gradient, and the solver asks for the gradient at the line-search
+candidate it accepted), and builds it otherwise.
 
 Torch runs on one thread inside the Callback: a batch of one window is too
 small to share, and a second torch thread spinning next to the thread pools
@@ -39,6 +40,9 @@ def _one_thread():
             torch.set_num_threads(before)
 
 
+GRAPHS_KEPT = 4  # the line search's three candidates and the current point
+
+
 class EmbeddingCallback(ca.Callback):
     """See the module notes. ``sem`` is a ``learned.semantic.SemanticModel``."""
 
@@ -50,7 +54,7 @@ class EmbeddingCallback(ca.Callback):
         self.J, self.T = skeleton.num_joints, int(frames)
         self.W, self.D = sem.num_windows(self.T, self.fps), sem.embed_dim
         self.joints, self.rest = rig_inputs(skeleton, mapping)
-        self._graph = None  # (inputs key, q, r, emb) of the last forward evaluation
+        self._graphs: dict = {}  # inputs key -> (q, r, emb), the last GRAPHS_KEPT forward evaluations
         self._reverse = None  # CasADi keeps only a weak reference: hold the reverse Callback here
         self.evaluations = {"forward": 0, "reverse": 0, "graph_reused": 0}
         self.seconds = 0.0  # time spent in torch (forward and reverse), for benchmarks
@@ -74,17 +78,19 @@ class EmbeddingCallback(ca.Callback):
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(self.D, self.W)
 
-    def graph(self, Q: np.ndarray, R: np.ndarray, reuse: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def graph(self, Q: np.ndarray, R: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Leaf tensors q (T, J, 4), r (T, 3) and embeddings (W, D) with their autograd graph at ``Q``, ``R``."""
         key = (Q.tobytes(), R.tobytes())
-        if reuse and self._graph is not None and self._graph[0] == key:
+        if key in self._graphs:
             self.evaluations["graph_reused"] += 1
-            return self._graph[1:]
+            return self._graphs[key]
         q = torch.tensor(Q.T.reshape(self.T, self.J, 4), dtype=torch.float32, requires_grad=True)
         r = torch.tensor(R.T, dtype=torch.float32, requires_grad=True)
         with torch.enable_grad():
             emb = self.sem.embed_rotations(self.skeleton, self.joints, self.rest, q, r, self.fps)
-        self._graph = (key, q, r, emb)
+        self._graphs[key] = (q, r, emb)
+        while len(self._graphs) > GRAPHS_KEPT:
+            self._graphs.pop(next(iter(self._graphs)))
         return q, r, emb
 
     def eval(self, arg):

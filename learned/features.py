@@ -16,9 +16,10 @@ frame (``cross(left hip - right hip, up)``) onto +Z:
 - ``vel``: ``G (P_j(t+1) - P_j(t)) * fps / s``, world velocity in leg
   lengths per second (3; the last frame repeats the one before).
 
-The condition (the rest skeleton) per joint: the rest ``rel`` and the rest
-bone length over ``s`` (4). Heading and horizontal place do not change any
-feature, so the encoder needs no canonicaliser in front of it.
+The condition (the rest skeleton) per joint: the rest ``rel`` (turned to the
+rest pose's own heading) and the rest bone length over ``s`` (4). Heading
+and horizontal place change no feature, so the encoder needs no
+canonicaliser in front of it.
 """
 
 from __future__ import annotations
@@ -128,7 +129,7 @@ def window_features(P: torch.Tensor, rest: torch.Tensor, fps: float) -> tuple[to
     vel = rot(vel) * fps / s
     features = torch.cat([rel, direction, vel], dim=-1)
     s_rest = s[:, 0]  # (B, 1, 1)
-    rest_rel = (rest - rest[:, :1]) / s_rest
+    rest_rel = _turn(rest - rest[:, :1], *_heading(rest)) / s_rest
     rest_len = torch.linalg.norm(rest - rest[:, parents], dim=-1, keepdim=True) / s_rest
     return features, torch.cat([rest_rel, rest_len], dim=-1)
 

@@ -36,6 +36,9 @@ from learned.features import (
 )
 
 
+FUNCTIONS_KEPT = 16
+
+
 class SemanticModel:
     """A frozen encoder with the window length it was trained on.
 
@@ -84,6 +87,8 @@ class SemanticModel:
         key = (skeleton, frames, float(fps))
         if key not in self._functions:
             self._functions[key] = EmbeddingCallback(self, skeleton, mapping, frames, fps)
+            while len(self._functions) > FUNCTIONS_KEPT:  # as many as the energy Functions cached
+                self._functions.pop(next(iter(self._functions)))
         return self._functions[key]
 
     def embed_rotations(self, skeleton: Skeleton, joints: np.ndarray, rest: torch.Tensor, rotations: torch.Tensor,

@@ -9,9 +9,11 @@ checkpoint with the lowest one is kept (``out/encoder.safetensors`` +
 ``.json``) and ``out/resume.pt`` lets an interrupted run continue where it
 stopped (``resume=True``).
 
-Default budget (``TrainConfig()``, 2 cores): about 14k views of ~430
-identities (64 CMU clips, 33 views each), 60 epochs of 11 batches of 128
-windows, about 20 minutes. ``QUICK`` trains a few steps for tests.
+Default budget (``TrainConfig()``, 2 cores): 14,520 views of 440
+identities (64 CMU clips, 33 views each; 339 train, 41 validation, 60 test),
+60 epochs of 11 batches of 128 windows: 13 minutes, after 5 minutes of
+building the set (measured on this project's 2-core machine). ``QUICK``
+trains a few steps for tests.
 """
 
 from __future__ import annotations

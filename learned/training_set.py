@@ -11,8 +11,9 @@ Splits are by clip (``split="clip"``: the windows of a held-out clip never
 meet training), or by window for tiny sets (``split="window"``). One
 ``.npz`` per clip is written atomically under ``cache/clips``; the manifest
 (``cache/manifest.json``) holds the hash of the inputs (clip bytes,
-character rest skeletons, this configuration), so an unchanged set is
-loaded, not rebuilt, and an interrupted build resumes clip by clip.
+character rest skeletons, this configuration, the ``refm_opt`` sources that
+retarget, ``RETARGET_SOURCES``), so an unchanged set is loaded, not rebuilt, and an interrupted
+build resumes clip by clip.
 """
 
 from __future__ import annotations
@@ -94,10 +95,28 @@ def _character_digest(target: LoadedTarget) -> str:
     return h.hexdigest()
 
 
+RETARGET_SOURCES = ("retarget", "mapping", "io", "kinematics.py", "quaternion.py", "skeleton.py", "resample.py",
+                    "canonical.py", "canonicaliser.py", "pipeline.py", "data/mixamo65.tsv")
+
+
+def code_digest() -> str:
+    """Digest of the ``refm_opt`` sources that make the views (``RETARGET_SOURCES``): a change rebuilds the set."""
+    import refm_opt
+
+    root = Path(refm_opt.__file__).parent
+    h = hashlib.sha256()
+    for name in RETARGET_SOURCES:
+        for path in sorted((root / name).rglob("*.py")) if (root / name).is_dir() else [root / name]:
+            h.update(str(path.relative_to(root)).encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
+
+
 def manifest_of(clips: list[Path], characters: dict[str, LoadedTarget], config: TrainingSetConfig) -> dict:
-    """The inputs of a set: clip digests, character digests, the configuration and the format version."""
+    """The inputs of a set: clip digests, character digests, the configuration, the retargeting code, the format."""
     return {
         "format": FORMAT_VERSION,
+        "code": code_digest(),
         "config": asdict(config),
         "clips": {f"{p.parent.name}/{p.name}": _file_digest(p) for p in clips},
         "characters": {name: _character_digest(t) for name, t in sorted(characters.items())},

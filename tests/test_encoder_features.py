@@ -48,8 +48,8 @@ def test_features_ignore_heading_and_place(demo_positions):
     f1, c1 = window_features(_yaw(P, 2.1, [3.0, 0.0, -1.5])[None], _yaw(rest, -0.7, [1.0, 0, 0])[None], 60.0)
     assert f0.shape == (1, 60, 22, 9) and c0.shape == (1, 22, 4)
     torch.testing.assert_close(f1, f0, atol=1e-9, rtol=0)
-    # the condition is the rest pose in the rig's own frame: turning the rest does change it, scaling does not
-    _, c2 = window_features(P[None] * 2, rest[None] * 2, 60.0)
+    torch.testing.assert_close(c1, c0, atol=1e-9, rtol=0)  # the rest pose is turned to its own heading
+    _, c2 = window_features(P[None] * 2, rest[None] * 2, 60.0)  # and measured in leg lengths
     torch.testing.assert_close(c2, c0, atol=1e-9, rtol=0)
 
 
