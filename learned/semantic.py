@@ -30,6 +30,7 @@ from learned.features import (
     clip_windows,
     rest_body_positions,
     resample_frames,
+    resampled_length,
     torch_forward_positions,
     window_features,
     window_starts,
@@ -64,8 +65,7 @@ class SemanticModel:
 
     def num_windows(self, frames: int, fps: float) -> int:
         """How many windows a clip of ``frames`` at ``fps`` is tiled into."""
-        n = frames if frames < 2 or abs(fps - ENCODER_FPS) < 1e-9 else int(np.floor((frames - 1) * ENCODER_FPS / fps + 1e-6)) + 1
-        return len(window_starts(n, self.window_frames))
+        return len(window_starts(resampled_length(frames, fps), self.window_frames))
 
     def embed_positions(self, positions: torch.Tensor, rest: torch.Tensor, fps: float) -> torch.Tensor:
         """Window embeddings (W, D) of body positions (T, 22, 3) with rest positions (22, 3); differentiable."""

@@ -70,7 +70,7 @@ def sample_views(ts: TrainingSet, identities: np.ndarray, per_identity: int, rng
     return np.concatenate(out)
 
 
-def _split_identities(ts: TrainingSet, split: str) -> np.ndarray:
+def _identities_in(ts: TrainingSet, split: str) -> np.ndarray:
     return np.unique(ts.identity[ts.views(split)])
 
 
@@ -96,8 +96,8 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
-    train_ids = _split_identities(ts, "train")
-    val_ids = _split_identities(ts, "val")
+    train_ids = _identities_in(ts, "train")
+    val_ids = _identities_in(ts, "val")
     if train_ids.size < 2 or val_ids.size < 1:
         raise ValueError(f"need at least 2 training and 1 validation identities, got {train_ids.size} and {val_ids.size}")
     val_views = sample_views(ts, val_ids, config.views_per_identity, np.random.default_rng(config.seed + 1))
@@ -109,7 +109,7 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
              "initial_val_loss": validation_loss(model, ts, val_views, config.temperature)}
     resume_path = out / "resume.pt"
     meta = {"training": {"train": asdict(config), "manifest_hash": ts.manifest_hash, "views": int(ts.positions.shape[0]),
-                         "identities": {s: int(_split_identities(ts, s).size) for s in ("train", "val", "test")},
+                         "identities": {s: int(_identities_in(ts, s).size) for s in ("train", "val", "test")},
                          "window_frames": int(ts.positions.shape[1])}}
     if resume and resume_path.is_file():
         saved = torch.load(resume_path, weights_only=False)
