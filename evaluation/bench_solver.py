@@ -46,6 +46,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--sem", default="on,off", help="E_sem on, off or both (on,off)")
     ap.add_argument("--mask", default="core22_limbs")
     ap.add_argument("--converged", type=int, default=0, help="converged reference on the first N pairs")
+    ap.add_argument("--no-warmup", action="store_true",
+                    help="time the first solve of each variant too (it pays the process's one-time torch/CasADi set-up)")
     ap.add_argument("-o", "--output", help="JSON lines file (default: print only)")
     args = ap.parse_args(argv)
     data = shared_data(args.data)
@@ -60,6 +62,7 @@ def main(argv: list[str] | None = None) -> None:
     pairs = [(c, p) for c in clips for p in args.presets.split(",")]
     targets = {p: load_target(chars[p]) for p in args.presets.split(",")}
     evaluators: dict[str, MotionEvaluator] = {}
+    warmed: set = set()
     for n, (clip_path, preset) in enumerate(tqdm(pairs, desc="pairs", unit="pair")):
         target = targets[preset]
         result = retarget(load_clip(clip_path), target, RetargetOptions(init=args.init, fps=60.0))
@@ -82,6 +85,11 @@ def main(argv: list[str] | None = None) -> None:
             t = time.perf_counter()
             problem = direct_problem(pair, motion, energy, config, term, sem, source_part[2])
             build = time.perf_counter() - t
+            warmup = None
+            if not args.no_warmup and (formulation, sem_switch) not in warmed:  # untimed: one-time set-up
+                warmed.add((formulation, sem_switch))
+                warmup = solve(direct_problem(pair, motion, energy, config, term, sem, source_part[2]),
+                               direction_provider(motion, config), config.solver).timings_s["total"]
             n0 = getattr(term, "neighbour_time_s", 0.0)
             s0 = getattr(problem.semantic, "seconds", 0.0)
             res = solve(problem, direction_provider(motion, config), config.solver)
@@ -90,10 +98,13 @@ def main(argv: list[str] | None = None) -> None:
                    "variant": formulation + ("+sem" if problem.semantic is not None else ""), "frames": motion.num_frames,
                    "mask": args.mask, "term_build_s": term_build, "build_s": build, "solve_s": res.timings_s["total"],
                    "energy_s": problem.timings["energy_s"], "pen_s": problem.timings["pen_s"],
+                   "pen_wait_s": problem.timings["pen_wait_s"],
                    "sem_s": getattr(problem.semantic, "seconds", 0.0) - s0,
                    "neighbours_s": getattr(term, "neighbour_time_s", 0.0) - n0,
                    "line_search_s": res.timings_s["line_search"], "evaluations": res.timings_s["energy_evaluations"],
                    "steps": res.step_sizes, "energy": [res.energy_history[0], res.energy_history[-1]]}
+            if warmup is not None:
+                row["warmup_solve_s"] = warmup
             for k in ("pen", "pen_strict", "curv", "foot_skate", "sem_sim"):
                 row[k] = [before[k], after[k]]
             if n < args.converged:
@@ -113,7 +124,7 @@ def _table(rows: list[dict]) -> None:
         return 100.0 * (np.mean([r[1] for r in v]) / max(np.mean([r[0] for r in v]), 1e-12) - 1.0)
 
     print(f"\n{'variant':14s} {'n':>3s} {'solve s':>8s} {'median':>7s} {'build':>6s} {'CasADi':>7s} {'E_sem':>6s} "
-          f"{'E_pen':>6s} {'neighb.':>7s} {'search':>7s} {'Pen':>7s} {'strict':>7s} {'Curv':>7s} {'Sem_sim':>13s} "
+          f"{'E_pen':>6s} {'wait':>6s} {'neighb.':>7s} {'search':>7s} {'Pen':>7s} {'strict':>7s} {'Curv':>7s} {'Sem_sim':>13s} "
           f"{'gap to conv.':>12s}")
     for f in sorted({r["variant"] for r in rows}):
         sel = [r for r in rows if r["variant"] == f]
@@ -125,10 +136,16 @@ def _table(rows: list[dict]) -> None:
         sim = f"{np.mean([s[0] for s in sims]):.4f}>{np.mean([s[1] for s in sims]):.4f}" if sims else "-"
         print(f"{f:14s} {len(sel):3d} {mean('solve_s'):8.3f} {statistics.median(r['solve_s'] for r in sel):7.3f} "
               f"{mean('build_s'):6.3f} {mean('energy_s'):7.3f} {mean('sem_s'):6.3f} {mean('pen_s'):6.3f} "
-              f"{mean('neighbours_s'):7.3f} {mean('line_search_s'):7.3f} {rel([r['pen'] for r in sel]):+6.1f}% "
+              f"{mean('pen_wait_s'):6.3f} {mean('neighbours_s'):7.3f} {mean('line_search_s'):7.3f} "
+              f"{rel([r['pen'] for r in sel]):+6.1f}% "
               f"{rel([r['pen_strict'] for r in sel]):+6.1f}% {rel([r['curv'] for r in sel]):+6.1f}% {sim:>13s} {gap}")
+    warm = {r["variant"]: r["warmup_solve_s"] for r in rows if "warmup_solve_s" in r}
+    if warm:
+        print("untimed warm-up solve (first in the process, same pair as the first timed one): "
+              + ", ".join(f"{k} {v:.3f} s" for k, v in sorted(warm.items())))
     print("(Pen, strict, Curv: change of the mean over pairs from the initialisation; Sem_sim: initialisation > refined; "
-          "E_sem: time in the encoder, part of CasADi; gap: share of the possible energy decrease the K-step solve "
+          "E_sem: time in the encoder, part of CasADi; E_pen: time evaluating E_pen, wait: of which after CasADi was done "
+          "(the rest overlapped in the worker process); gap: share of the possible energy decrease the K-step solve "
           "leaves, against the converged reference)")
 
 

@@ -21,6 +21,8 @@ import numpy as np
 from tqdm import tqdm
 
 from evaluation.metrics import MotionEvaluator
+from evaluation.motion_metrics import curvature, foot_skating
+from refm_opt.io.atomic import atomic_write_text
 from refm_opt.errors import InputError
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.pipeline import RetargetOptions, retarget
@@ -46,6 +48,15 @@ class Pair:
 def _options(method: str, frames: str | None, fps: float | None) -> RetargetOptions:
     init, _, refine = method.partition("+")
     return RetargetOptions(init=init, refine=refine or "none", frames=frames, fps=fps)
+
+
+def _retarget_pair(clip, target, method: str, fps: float | None, max_frames: int | None):
+    """``retarget`` of one pair with the run's frame selection: resampled to ``fps``, the first ``max_frames``."""
+    frames = None
+    if max_frames:
+        rate = fps or clip.motion.fps
+        frames = f"0:{int(np.floor((max_frames - 1) * clip.motion.fps / rate + 1e-6)) + 1}"
+    return retarget(clip, target, _options(method, frames, fps))
 
 
 def run_pairs(pairs: list[Pair], out_path: str | Path, fps: float | None = None, max_frames: int | None = None) -> list[dict]:
@@ -74,11 +85,7 @@ def run_pairs(pairs: list[Pair], out_path: str | Path, fps: float | None = None,
                     clips.clear()
                     clips[pair.source] = load_clip(pair.source)
                 clip = clips[pair.source]
-                frames = None
-                if max_frames:
-                    rate = fps or clip.motion.fps
-                    frames = f"0:{int(np.floor((max_frames - 1) * clip.motion.fps / rate + 1e-6)) + 1}"
-                result = retarget(clip, tgt, _options(pair.method, frames, fps))
+                result = _retarget_pair(clip, tgt, pair.method, fps, max_frames)
                 row["time_s"] = time.perf_counter() - t0
                 if evaluator is None:
                     evaluator = MotionEvaluator(tgt.character, result.pair.target.mapping)
@@ -91,6 +98,41 @@ def run_pairs(pairs: list[Pair], out_path: str | Path, fps: float | None = None,
             log.write(json.dumps(row) + "\n")
             log.flush()
     return read_rows(out_path)
+
+
+JOINT_METRICS = {"curv": curvature, "foot_skate": foot_skating}  # recomputable without the mesh metrics
+
+
+def refresh_rows(out_path: str | Path, names: list[str], fps: float | None = None,
+                 max_frames: int | None = None) -> list[dict]:
+    """Recompute the joint-space metrics ``names`` (``JOINT_METRICS``) of every measured row of ``out_path``.
+
+    For a metric whose definition changed: each pair is retargeted again as ``run_pairs`` did (same
+    ``fps`` and ``max_frames``) and only those fields are replaced; the file is rewritten atomically.
+    """
+    unknown = [n for n in names if n not in JOINT_METRICS]
+    if unknown:
+        raise InputError(f"cannot refresh {unknown}; refreshable: {sorted(JOINT_METRICS)}")
+    rows = read_rows(out_path)
+    targets: dict[str, object] = {}
+    clips: dict[str, object] = {}
+    for row in tqdm(rows, desc="refresh", unit="pair"):
+        if not row.get("ok"):
+            continue
+        if row["target_path"] not in targets:
+            targets[row["target_path"]] = load_target(row["target_path"])
+        tgt = targets[row["target_path"]]
+        if row["source"] not in clips:
+            clips.clear()
+            clips[row["source"]] = load_clip(row["source"])
+        result = _retarget_pair(clips[row["source"]], tgt, row["method"], fps, max_frames)
+        sk, mapping = tgt.skeleton, result.pair.target.mapping
+        floor = float(tgt.character.vertices[:, 1].min())
+        for name in names:
+            fn = JOINT_METRICS[name]
+            row[name] = fn(sk, mapping, result.motion, floor) if name == "foot_skate" else fn(sk, mapping, result.motion)
+    atomic_write_text(Path(out_path), "".join(json.dumps(r) + "\n" for r in rows))
+    return rows
 
 
 def read_rows(path: str | Path) -> list[dict]:

@@ -6,11 +6,12 @@ the statistics of ``learned.heldout`` as a JSON line and a table, and saves
 a PCA projection of the held-out embeddings coloured by motion identity.
 Usage::
 
-    python -m evaluation.encoder_eval --cache DIR [--checkpoint PATH] [--plot FILE.png] [--data DIR]
+    python -m evaluation.encoder_eval --cache DIR [--checkpoint PATH] [--plot FILE.png] [--data DIR] [--other-set]
 
 The checkpoint defaults to the packaged encoder; a training set whose
 manifest hash differs from the checkpoint's is refused (its test split
-would not be the held-out one).
+might not be the held-out one), unless ``--other-set`` says that only the
+views changed (the same clips and split settings, views made by newer code).
 """
 
 from __future__ import annotations
@@ -61,14 +62,20 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--plot", default="heldout_projection.png", help="where to save the projection plot")
     ap.add_argument("--data")
     ap.add_argument("--random-characters", type=int, default=6)
+    ap.add_argument("--other-set", action="store_true",
+                    help="evaluate on a set whose hash differs from the encoder's (e.g. views made by newer code): "
+                         "the held-out clips are the same while the clips and split settings are")
     args = ap.parse_args(argv)
     model, meta = load_encoder(args.checkpoint)
     data = shared_data(args.data)
     ts = build_training_set(shared_clips(data), character_pool(data, args.random_characters), args.cache,
                             TrainingSetConfig(window_frames=meta["training"]["window_frames"]))
     if ts.manifest_hash != meta["training"]["manifest_hash"]:
-        raise SystemExit(f"the training set ({ts.manifest_hash[:12]}) is not the one the encoder was trained on "
-                         f"({meta['training']['manifest_hash'][:12]})")
+        message = (f"the training set ({ts.manifest_hash[:12]}) is not the one the encoder was trained on "
+                   f"({meta['training']['manifest_hash'][:12]})")
+        if not args.other_set:
+            raise SystemExit(message + "; --other-set evaluates anyway")
+        print(message + ": evaluating on it anyway (--other-set)")
     views = ts.views("test")
     z = embed_views(model, ts, views)
     stats = embedding_statistics(z, ts.identity[views], ts.character[views])

@@ -9,7 +9,10 @@
   the hips plus hips to left toe.
 - **Foot skating**: mean horizontal speed (m/s) of foot and toe joints while
   in contact; a joint is in contact when its height above the rest floor is
-  within ``CONTACT_MARGIN`` x height / 1.7 of its rest height above the floor.
+  within ``CONTACT_MARGIN`` x height / 1.7 of its rest height above the floor
+  at both ends of a frame step. Steps across a cut (the root jumping, e.g.
+  from a calibration pose to the take; ``refm_opt.retarget.cuts``) are not
+  motion and are left out.
 - **Floor penetration**: mean over frames of how far (m) the lowest skinned
   vertex is below the floor (the lowest rest vertex); 0 when never below.
 - **Sem_sim**: cosine similarity of semantic embeddings of the source and
@@ -26,6 +29,7 @@ import numpy as np
 
 from refm_opt.kinematics import motion_world
 from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.retarget.cuts import cut_steps, rest_leg_length
 from refm_opt.skeleton import Motion, Skeleton
 
 CONTACT_MARGIN = 0.02  # metres for a 1.7 m character
@@ -90,7 +94,8 @@ def foot_skating(skeleton: Skeleton, mapping: RigMapping, motion: Motion, floor:
     margin = CONTACT_MARGIN * rig_height(skeleton, mapping) / 1.7
     p = pos[:, feet]
     contact = (p[:, :, 1] - floor) <= rest[None] + margin
-    both = contact[1:] & contact[:-1]
+    cut = cut_steps(motion.root_translation, motion.fps, rest_leg_length(skeleton, mapping))
+    both = contact[1:] & contact[:-1] & ~cut[:, None]
     speed = np.linalg.norm(p[1:, :, [0, 2]] - p[:-1, :, [0, 2]], axis=-1) * motion.fps
     return float(speed[both].mean()) if both.any() else 0.0
 

@@ -6,7 +6,7 @@ baseline with 95% cluster-bootstrap intervals over characters) and prints the
 same. Usage::
 
     python -m evaluation.run_dataset -o DIR [--methods copy[,copy+direct]] [--baseline copy]
-        [--max-frames 120] [--fps 30] [--clips N] [--quaternius] [--data DIR]
+        [--max-frames 120] [--fps 30] [--clips N] [--quaternius] [--refresh foot_skate] [--data DIR]
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 
 from refm_opt.data_paths import character_files, shared_clips, shared_data, spread
-from evaluation.dataset import Pair, deltas_table, paired_deltas, run_pairs, summary_table
+from evaluation.dataset import Pair, deltas_table, paired_deltas, refresh_rows, run_pairs, summary_table
 
 DELTA_METRICS = ("pen", "pen_strict", "curv", "foot_skate", "floor_pen", "sem_sim")
 
@@ -31,6 +31,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--fps", type=float, default=30.0, help="resample clips to this rate first")
     ap.add_argument("--clips", type=int, help="only N clips spread over the shared set (default: all)")
     ap.add_argument("--quaternius", action="store_true", help="also the two Quaternius characters")
+    ap.add_argument("--refresh", help="comma-separated joint-space metrics (curv, foot_skate) to recompute for the "
+                                      "rows already in DIR, after their definition changed")
     args = ap.parse_args(argv)
     data = shared_data(args.data)
     out = Path(args.output)
@@ -38,6 +40,8 @@ def main(argv: list[str] | None = None) -> None:
     # Clip-major order: run_pairs reads each clip once.
     pairs = [Pair(str(c), name, str(path), method, c.parent.name)
              for c in spread(shared_clips(data), args.clips) for name, path in chars.items() for method in args.methods.split(",")]
+    if args.refresh:
+        refresh_rows(out / "results.jsonl", args.refresh.split(","), fps=args.fps, max_frames=args.max_frames)
     rows = run_pairs(pairs, out / "results.jsonl", fps=args.fps, max_frames=args.max_frames)
     sections = [("Mean per method", summary_table(rows, "method")),
                 ("Mean per character", summary_table(rows, "target/method")),

@@ -66,7 +66,7 @@ class _Attention(nn.Module):
 
     def forward(self, x: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
         N, L, C = x.shape
-        q, k, v = self.qkv(x).reshape(N, L, 3, self.heads, C // self.heads).permute(2, 0, 3, 1, 4)
+        q, k, v = self.qkv(x.contiguous()).reshape(N, L, 3, self.heads, C // self.heads).permute(2, 0, 3, 1, 4)
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=bias)  # (N, heads, L, C/heads)
         return self.out(y.transpose(1, 2).reshape(N, L, C))
 

@@ -19,7 +19,9 @@ skeleton (the source embeddings are inputs of the energy Function).
 
 E_pen is sampled at ``pen_rate`` frames per second (every sixth frame of a
 60 fps clip): penetration changes slowly next to the temporal smoothing of
-the direction, and E_pen is most of the cost.
+the direction, and E_pen is most of the cost. On Linux, E_pen is
+evaluated in a forked child process (``energy.term_worker``) while the
+CasADi energy (with E_sem) runs, so the two halves share the two cores.
 
 Direction: the negative gradient low-passed over time (Gaussian,
 ``temporal_sigma_s``), a positive semi-definite preconditioner, so still a
@@ -48,6 +50,7 @@ from refm_opt import quaternion as quat
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.energy.penetration_term import PenetrationTerm
 from refm_opt.energy.sphere_term import SpherePenetrationTerm
+from refm_opt.energy.term_worker import TermWorker, worker_for
 from refm_opt.errors import InputError
 from refm_opt.plugins import registry
 from refm_opt.retarget.copy_init import RigPair
@@ -64,6 +67,7 @@ class DirectConfig:
     solver: SolverConfig = SolverConfig(normalise="max")
     pen_formulation: str = "vertices"  # "vertices" (the STaR vertex formulation) or "spheres" (sphere proxies)
     pen_samples: tuple[int, int] = (200, 2000)  # vertex formulation: query samples, reference pool
+    pen_worker: bool = True  # evaluate E_pen in a forked child process, overlapping the CasADi energy (term_worker)
     temporal_sigma_s: float = 10.0 / 60.0
     pen_rate: float = 10.0  # frames per second at which E_pen samples the clip (stride = round(fps / pen_rate))
     window_frames: int = 240
@@ -84,8 +88,11 @@ _PEN_TERMS: "weakref.WeakKeyDictionary[Character, dict]" = weakref.WeakKeyDictio
 
 
 def penetration_term(pair: RigPair, formulation: str = DirectConfig.pen_formulation,
-                     samples: tuple[int, int] = DirectConfig.pen_samples):
-    """The target's E_pen term (built once per character, formulation and sample counts), or None without a mesh."""
+                     samples: tuple[int, int] = DirectConfig.pen_samples, worker: bool = DirectConfig.pen_worker):
+    """The target's E_pen term (built once per character, formulation and sample counts), or None without a mesh.
+
+    ``worker``: served by a ``TermWorker`` child process where forking is safe (Linux; one per term).
+    """
     if formulation not in PEN_FORMULATIONS:
         raise InputError(f"unknown E_pen formulation {formulation!r}; known: {', '.join(PEN_FORMULATIONS)}")
     ch = pair.target.character
@@ -98,7 +105,25 @@ def penetration_term(pair: RigPair, formulation: str = DirectConfig.pen_formulat
             terms[key] = PenetrationTerm(ch, pair.target.mapping, n_query=samples[0], n_reference=samples[1])
         else:
             terms[key] = SpherePenetrationTerm(ch, pair.target.mapping)
-    return terms[key]
+    if not worker:
+        return terms[key]
+    if (key, "worker") not in terms:
+        terms[(key, "worker")] = worker_for(terms[key]) or terms[key]
+    served = terms[(key, "worker")]
+    if isinstance(served, TermWorker):
+        _keep_running(served)
+    return served
+
+
+WORKERS_RUNNING = 4  # E_pen child processes kept alive; the least recently used beyond that stop (and restart if used)
+_RECENT_WORKERS: list = []  # weak references, most recently used first
+
+
+def _keep_running(worker: TermWorker) -> None:
+    alive = [w for w in (r() for r in _RECENT_WORKERS) if w is not None and w is not worker]
+    for old in alive[WORKERS_RUNNING - 1:]:
+        old.close()
+    _RECENT_WORKERS[:] = [weakref.ref(w) for w in [worker] + alive[:WORKERS_RUNNING - 1]]
 
 
 def _windows(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
@@ -166,7 +191,7 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     t0 = time.perf_counter()
     energy = energy or EnergyConfig()
     config = config or DirectConfig()
-    term = penetration_term(pair, config.pen_formulation, config.pen_samples) if energy.pen > 0 else None
+    term = penetration_term(pair, config.pen_formulation, config.pen_samples, config.pen_worker) if energy.pen > 0 else None
     sem, sem_note = semantic_model(pair, motion, energy)
     T = motion.num_frames
     windows = _windows(T, config.window_frames, config.overlap_frames)

@@ -62,7 +62,8 @@ class EnergyProblem:
     relative_curvature : the curv weight applies to E_curv / kappa(m0) (a relative increase) instead of E_curv.
     mask : editable joint set (see ``editable_joints``).
     pen_term : an E_pen term of the target (``energy.penetration_term`` or ``energy.sphere_term``; optional),
-        weighted by ``pen_weight``.
+        weighted by ``pen_weight``; or an ``energy.term_worker.TermWorker`` serving one, which evaluates
+        E_pen in a child process while the CasADi Function runs.
     pen_stride : E_pen is the mean over every ``pen_stride``-th frame (from frame 0); its gradient is zero elsewhere.
     semantic : optional embedding Function ``(Q, R) -> (D, W)`` of the target rig (E_sem, see ``energy.energy``),
         with ``sem_target`` (D, W) the source's window embeddings and ``sem_weight`` its weight.
@@ -97,7 +98,9 @@ class EnergyProblem:
         self.pen_term = pen_term if pen_weight > 0 else None
         self.pen_weight = pen_weight
         self.pen_stride = max(1, int(pen_stride))
-        self.timings = {"energy_s": 0.0, "pen_s": 0.0}  # accumulated evaluation time of the CasADi terms and E_pen
+        # Accumulated time: in the CasADi Function, evaluating E_pen, and waiting for E_pen after the
+        # CasADi Function (less than pen_s when a TermWorker evaluates E_pen meanwhile).
+        self.timings = {"energy_s": 0.0, "pen_s": 0.0, "pen_wait_s": 0.0}
         self._Q0 = clip_matrix(self.rot0)
 
     def evaluate(self, rotations: np.ndarray, need_gradient: bool = True) -> tuple[float, dict, np.ndarray | None]:
@@ -108,30 +111,36 @@ class EnergyProblem:
         t0 = time.perf_counter()
         args = (clip_matrix(rotations), self._R, self._Q0, self.kappa0, self.weights) + self._extra
         T, J = rotations.shape[:2]
-        if need_gradient:
-            out = self.function(*args)
-            grad = np.array(out[5]).T.reshape(T, J, 4)
-            sem = out[6] if self.semantic is not None else None
-        else:
-            out = self.value_function(*args)
-            grad = None
-            sem = out[5] if self.semantic is not None else None
-        terms = dict(zip(TERM_NAMES, (float(out[1]), float(out[2]), float(out[3]))))
-        if sem is not None:
-            terms["sem"] = float(sem)
-        total = float(out[0])
-        t1 = time.perf_counter()
+        k = self.pen_stride
+        pen_args = (rotations[::k], self.initial.root_translation[::k], need_gradient)
+        worker = self.pen_term if hasattr(self.pen_term, "submit") else None  # a TermWorker: E_pen runs meanwhile
+        if worker is not None:
+            worker_s0 = worker.seconds
+            worker.submit(*pen_args)
+        try:
+            out = (self.function if need_gradient else self.value_function)(*args)
+        finally:
+            t1 = time.perf_counter()
+            if worker is not None:
+                pen_result = worker.result()
         self.timings["energy_s"] += t1 - t0
+        grad = np.array(out[5]).T.reshape(T, J, 4) if need_gradient else None
+        terms = dict(zip(TERM_NAMES, (float(out[1]), float(out[2]), float(out[3]))))
+        if self.semantic is not None:
+            terms["sem"] = float(out[6] if need_gradient else out[5])
+        total = float(out[0])
         if self.pen_term is not None:
-            k = self.pen_stride
-            pen, pen_grad, _ = self.pen_term.value_and_gradient(rotations[::k], self.initial.root_translation[::k],
-                                                                need_gradient)
+            if worker is None:
+                pen_result = self.pen_term.value_and_gradient(*pen_args)
+            pen, pen_grad, _ = pen_result
             terms["pen"] = pen
             total += self.pen_weight * pen
             if need_gradient:
                 grad = grad.copy()
                 grad[::k] += self.pen_weight * pen_grad
-            self.timings["pen_s"] += time.perf_counter() - t1
+            t2 = time.perf_counter()
+            self.timings["pen_s"] += worker.seconds - worker_s0 if worker is not None else t2 - t1
+            self.timings["pen_wait_s"] += t2 - t1
         return total, terms, grad
 
     def project(self, rotations: np.ndarray) -> np.ndarray:
@@ -178,7 +187,7 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
     reason = "max_steps"
     n_evals = 1
     line_search = 0.0
-    for _ in range(config.steps):
+    for step in range(config.steps):
         d = provider(problem, rot, grad)
         d = quat.tangent_project(d, rot)
         d[:, ~problem.mask] = 0.0
@@ -203,8 +212,9 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
             reason = "no_improvement"
             break
         energy, terms, rot, a = best
-        _, _, grad = problem.evaluate(rot)
-        n_evals += 1
+        if step + 1 < config.steps:  # the last step's gradient would go unused
+            _, _, grad = problem.evaluate(rot)
+            n_evals += 1
         energies.append(energy)
         term_hist.append(terms)
         accepted.append(a)

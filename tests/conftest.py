@@ -61,3 +61,13 @@ def demo_target(demo_paths):
 @pytest.fixture(scope="session")
 def cmu131_path() -> Path:
     return TEST_DATA / "cmu_131_03_hop_240.bvh"
+
+
+@pytest.fixture(scope="module")
+def capsules(demo_target):
+    """A torso capsule with an arm capsule 10 cm into it, its mapping and a small vertex E_pen term."""
+    from refm_opt.energy.penetration_term import PenetrationTerm
+    from test_metrics import body_with_arm
+
+    ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1)
+    return ch, m, PenetrationTerm(ch, m, n_query=60, n_reference=600)

@@ -244,3 +244,20 @@ def test_hand_relations_keep_a_clap():
         gaps[name] = np.linalg.norm(pos[:, tgt.index["LeftHand"]] - pos[:, tgt.index["RightHand"]], axis=-1)
     assert gaps["copy"][clap].min() > 0.05  # copying leaves the short-armed hands apart
     assert gaps["ik"][clap].max() < 0.02  # the relation brings them together
+
+
+def test_a_cut_splits_the_clip_and_pins_do_not_reach_across_it(demo_clip, demo_target):
+    """A calibration frame metres away before the take: the take retargets as if it were alone."""
+    from refm_opt.retarget.ik_init import segments
+
+    take = retarget(demo_clip, demo_target, RetargetOptions(init="ik", frames="0:90")).pair
+    motion = take.source.motion
+    calib = motion.frames(0, 1)
+    prefixed = Motion(np.concatenate([calib.rotations, motion.rotations]),
+                      np.concatenate([calib.root_translation + [3.0, 0.0, -2.0], motion.root_translation]), motion.fps)
+    assert segments(take, prefixed) == [(0, 1), (1, 91)]
+    alone, joined = ik_retarget(take, motion), ik_retarget(take, prefixed)
+    p_alone, _ = motion_world(demo_target.skeleton, alone)
+    p_joined, _ = motion_world(demo_target.skeleton, joined)
+    np.testing.assert_allclose(p_joined[1:], p_alone, atol=1e-9)
+    assert segments(take, motion) == [(0, 90)]

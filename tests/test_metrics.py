@@ -131,6 +131,9 @@ def test_foot_skating(demo_target):
     floor = float(demo_target.character.vertices[:, 1].min())
     assert foot_skating(sk, m, still, floor) == pytest.approx(0.0, abs=1e-9)
     assert foot_skating(sk, m, sliding, floor) == pytest.approx(0.5, rel=1e-6)
+    # A jump of 2 m between two frames (a cut, e.g. from a calibration pose) is not sliding.
+    jump = _moving(sk, 20, 30.0, lambda t: np.stack([0.5 * t + 2.0 * (t > 0.3), 0 * t, 0 * t], axis=1))
+    assert foot_skating(sk, m, jump, floor) == pytest.approx(0.5, rel=1e-6)
 
 
 def test_position_error(demo_target):

@@ -18,12 +18,6 @@ def _poses(sk, m, angles):
     return rot, np.tile(sk.offsets[0], (T, 1))
 
 
-@pytest.fixture(scope="module")
-def capsules(demo_target):
-    ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1)
-    return ch, m, PenetrationTerm(ch, m, n_query=60, n_reference=600)
-
-
 def test_value_matches_numpy_and_sees_penetration(capsules):
     ch, m, term = capsules
     rot, root = _poses(ch.skeleton, m, [0.0, 0.2, -0.2])

@@ -31,6 +31,9 @@ from refm_opt.skeleton import Character
 from refm_opt.skinning import BlendSkinner, dense_weight_rows, vertex_normals
 from refm_opt.energy.joint_transforms import JointTransformMap, apply_columns, joint_transforms_symbolic, point_gradient
 
+SLOTS_KEPT = 4  # the line search's three candidates and the current point
+
+
 class PenetrationTerm:
     """E_pen of one character (see module notes): samples, CasADi function, NumPy twin."""
 
@@ -74,6 +77,7 @@ class PenetrationTerm:
         self._function = None  # (T, symbolic E_pen) built once per clip length
         self.transform_map = JointTransformMap(character.skeleton)
         self.neighbour_time_s = 0.0  # accumulated correspondence search time
+        self._recent_slots: dict = {}  # posed-samples key -> nearest slots, the last SLOTS_KEPT searches
 
     def correspondences(self, rotations: np.ndarray, root: np.ndarray) -> np.ndarray:
         """Nearest reference vertex id (T, Q) of every query sample, posed by (T, J, 4) rotations and (T, 3) root."""
@@ -101,7 +105,14 @@ class PenetrationTerm:
         return float(np.mean(np.maximum(depth, 0.0)) / self.height)
 
     def _nearest_slots(self, posed: np.ndarray) -> np.ndarray:
-        """(T, Q) sample slot of each query's nearest reference, for posed samples (T, S, 3): a KD-tree per frame and group."""
+        """(T, Q) sample slot of each query's nearest reference, for posed samples (T, S, 3): a KD-tree per frame and group.
+
+        The last few results are kept by input: the solver evaluates the gradient at the line-search
+        candidate it accepted, whose correspondences were just found.
+        """
+        key = posed.tobytes()
+        if key in self._recent_slots:
+            return self._recent_slots[key]
         t0 = time.perf_counter()
         T = posed.shape[0]
         pslot = np.empty((T, self.query.size), np.int64)
@@ -112,6 +123,9 @@ class PenetrationTerm:
                 _, k = cKDTree(posed[t, rs], balanced_tree=False, compact_nodes=False).query(posed[t, qslot])
                 pslot[t, qs] = rs[k]
         self.neighbour_time_s += time.perf_counter() - t0
+        self._recent_slots[key] = pslot
+        while len(self._recent_slots) > SLOTS_KEPT:
+            self._recent_slots.pop(next(iter(self._recent_slots)))
         return pslot
 
     def value_and_gradient(self, rotations: np.ndarray, root: np.ndarray,
@@ -150,19 +164,11 @@ class PenetrationTerm:
         g_pr = gd[..., None] * nh  # dE/dpr
         g_pq = -g_pr
         g_n = gd[..., None] * (diff - depth[..., None] * nh) / np.maximum(nlen, 1e-12)
-        # Back to the blended transforms of each sample: p = R v + t, n = R n_rest.
-        S = B.shape[1]
-        gB = np.zeros((T * S, 12))  # (T S, 12) in the [R column-major, t] layout
-
-        def add(slots, g_p, v, g_nv=None, nv=None):
-            g = point_gradient(g_p, v)  # position p = R v + t
-            if g_nv is not None:  # normal n = R n_rest: the linear part only
-                g[..., :9] += point_gradient(g_nv, nv)[..., :9]
-            rows = (np.arange(T)[:, None] * S + slots).ravel()
-            np.add.at(gB, rows, g.reshape(-1, 12))
-        add(np.broadcast_to(qslot, (T, qslot.size)), g_pq, np.broadcast_to(vs[qslot], pq.shape))
-        add(pslot, g_pr, vs[pslot], g_n, nrest)
-        gA = (W.T @ gB.reshape(T, S, 12).transpose(1, 0, 2).reshape(S, T * 12)).reshape(J, T, 12).transpose(1, 0, 2)
+        # Back to the joint transforms: p = R v + t and n = R n_rest with R, t blended by the samples' weights.
+        g_q = point_gradient(g_pq, np.broadcast_to(vs[qslot], pq.shape))  # (T, Q, 12)
+        g_r = point_gradient(g_pr, vs[pslot])
+        g_r[..., :9] += point_gradient(g_n, nrest)[..., :9]  # the normal sees the linear part only
+        gA = np.matmul(W[qslot].T, g_q) + np.matmul(W[pslot].transpose(0, 2, 1), g_r)  # (T, J, 12)
         return value, self.transform_map.pullback(rotations, root, gA), pairs
 
     def function(self, T: int) -> ca.Function:

@@ -37,6 +37,12 @@ Starting from the copied rotations (``copy_init``):
 4. **Two-bone IK** (``two_bone_ik``) on each leg and arm keeps the copied
    knee and elbow swivel and the foot and hand world orientation.
 
+**Cuts** (``cuts``): a take often starts with a calibration pose somewhere
+else (the root jumps metres in one frame). Contacts, pins and the hips
+filters must not reach across such a jump (a pin held across it would drag
+the foot metres and fold the legs to reach it), so the clip is split at its
+cuts and each segment is retargeted on its own.
+
 Joints outside the four limbs keep the copied rotations; chains that are not
 mapped on both rigs are left as copied. Onto the source's own skeleton
 (``k = 1``) every target equals the source position, so the result equals the
@@ -54,6 +60,8 @@ from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
 from refm_opt import quaternion as quat
 from refm_opt.kinematics import forward_kinematics, local_from_world, motion_world
 from refm_opt.retarget.contacts import ContactConfig, clean_runs, detect_contacts, pin_offsets
+from refm_opt.retarget.cuts import CUT_SPEED, cut_steps, rest_leg_length
+from refm_opt.retarget.cuts import segments as cut_segments
 from refm_opt.retarget.copy_init import (
     RigPair,
     contact_clearance,
@@ -81,6 +89,7 @@ class IKOptions:
     adjust_hips: bool = True  # raise the hips where both feet meet the floor, lower them where a foot is out of reach
     contact: ContactConfig = field(default_factory=ContactConfig)
     relation_radius: tuple[float, float] = (0.05, 0.12)  # x hips height: full weight within, none beyond
+    cut_speed: float = CUT_SPEED  # leg lengths per second: a faster root step is a cut (``cuts``; see notes)
 
 
 def _chain(mapping, names: tuple[str, str, str]) -> Chain | None:
@@ -281,18 +290,39 @@ def _base(pair: RigPair, motion: Motion, options: IKOptions):
     return rotations, root, s_pos, t_pos, legs, plans
 
 
+def segments(pair: RigPair, motion: Motion, options: IKOptions = IKOptions()) -> list[tuple[int, int]]:
+    """Half-open frame ranges of ``motion`` (source skeleton) between cuts (``cuts``, at ``options.cut_speed``)."""
+    if motion.num_frames < 2:
+        return [(0, motion.num_frames)]
+    leg = rest_leg_length(pair.source.skeleton, pair.source.mapping)
+    return cut_segments(cut_steps(motion.root_translation, motion.fps, leg, options.cut_speed))
+
+
 def plan_feet(pair: RigPair, motion: Motion, options: IKOptions = IKOptions()) -> dict[str, FootPlan]:
     """The foot plan (ankle target, final heel and toe contacts) of each leg mapped on both rigs, by side."""
-    return _base(pair, motion, options)[-1]
+    parts = [_base(pair, motion.frames(a, b), options)[-1] for a, b in segments(pair, motion, options)]
+    return {side: FootPlan(*(np.concatenate([getattr(p[side], f) for p in parts]) for f in ("target", "heel", "toe", "lift")))
+            for side in parts[0]}
 
 
 def ik_retarget(pair: RigPair, motion: Motion, options: IKOptions = IKOptions()) -> Motion:
     """Retarget ``motion`` (on the source skeleton) onto the target skeleton: copy, then IK (module notes).
 
+    Segments between cuts (``segments``) are retargeted apart.
+
     Returns
     -------
     Motion on ``pair.target.skeleton`` with the source's frames and fps.
     """
+    parts = [_ik_segment(pair, motion.frames(a, b), options) for a, b in segments(pair, motion, options)]
+    if len(parts) == 1:
+        return parts[0]
+    rotations = quat.sign_continuity(np.concatenate([p.rotations for p in parts]), axis=0)
+    return Motion(rotations, np.concatenate([p.root_translation for p in parts]), motion.fps)
+
+
+def _ik_segment(pair: RigPair, motion: Motion, options: IKOptions) -> Motion:
+    """``ik_retarget`` of a motion without cuts."""
     tskel = pair.target.skeleton
     rotations, root, s_pos, t_pos, legs, plans = _base(pair, motion, options)
     foot_targets = [(ct, plans[side].target) for side, _, ct in legs]

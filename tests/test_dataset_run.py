@@ -1,0 +1,25 @@
+"""Dataset runs: one JSON line per pair, resumable, and a refresh of joint-space metrics."""
+
+import json
+
+import pytest
+
+from evaluation.dataset import Pair, read_rows, refresh_rows, run_pairs
+from refm_opt.errors import InputError
+
+
+def test_run_resumes_and_refresh_recomputes_only_the_named_metric(tmp_path, demo_paths):
+    clip, target = (str(p) for p in demo_paths[:2])
+    out = tmp_path / "results.jsonl"
+    pairs = [Pair(clip, "average", target, "copy")]
+    rows = run_pairs(pairs, out, fps=30.0, max_frames=20)
+    assert len(rows) == 1 and rows[0]["ok"] and rows[0]["frames"] == 20
+    assert run_pairs(pairs, out, fps=30.0, max_frames=20) == rows  # nothing left to run
+    stale = dict(rows[0], foot_skate=123.0, pen=-1.0)
+    out.write_text(json.dumps(stale) + "\n")
+    refreshed = refresh_rows(out, ["foot_skate"], fps=30.0, max_frames=20)
+    assert refreshed[0]["foot_skate"] == pytest.approx(rows[0]["foot_skate"], abs=1e-12)
+    assert refreshed[0]["pen"] == -1.0  # the other fields stay as they were
+    assert read_rows(out) == refreshed
+    with pytest.raises(InputError, match="pen"):
+        refresh_rows(out, ["pen"])
