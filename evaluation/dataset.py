@@ -3,7 +3,8 @@
 ``run_pairs`` retargets each pair with its method (``init`` or ``init+refine``,
 e.g. ``copy`` or ``copy+direct``), measures it (``MotionEvaluator``) and
 appends one JSON line per pair; pairs already in the file are skipped, so an
-interrupted run resumes. ``summary_table`` gives the mean per method (and per
+interrupted run resumes. ``refresh_rows`` recomputes chosen joint-space
+metrics of the rows already there, after such a metric's definition changed. ``summary_table`` gives the mean per method (and per
 group), ``paired_deltas`` the mean paired difference to a baseline method
 with a 95% cluster-bootstrap interval that resamples target characters (the
 report's statistical protocol: pairs of one character are not independent).
