@@ -101,7 +101,8 @@ def run_pairs(pairs: list[Pair], out_path: str | Path, fps: float | None = None,
     return read_rows(out_path)
 
 
-JOINT_METRICS = {"curv": curvature, "foot_skate": foot_skating}  # recomputable without the mesh metrics
+# Recomputable without the mesh metrics: (skeleton, mapping, motion, floor height) -> value.
+JOINT_METRICS = {"curv": lambda sk, m, motion, floor: curvature(sk, m, motion), "foot_skate": foot_skating}
 
 
 def refresh_rows(out_path: str | Path, names: list[str], fps: float | None = None,
@@ -121,17 +122,15 @@ def refresh_rows(out_path: str | Path, names: list[str], fps: float | None = Non
         if not row.get("ok"):
             continue
         if row["target_path"] not in targets:
-            targets[row["target_path"]] = load_target(row["target_path"])
-        tgt = targets[row["target_path"]]
+            loaded = load_target(row["target_path"])
+            targets[row["target_path"]] = (loaded, float(loaded.character.vertices[:, 1].min()))
+        tgt, floor = targets[row["target_path"]]
         if row["source"] not in clips:
             clips.clear()
             clips[row["source"]] = load_clip(row["source"])
         result = _retarget_pair(clips[row["source"]], tgt, row["method"], fps, max_frames)
-        sk, mapping = tgt.skeleton, result.pair.target.mapping
-        floor = float(tgt.character.vertices[:, 1].min())
         for name in names:
-            fn = JOINT_METRICS[name]
-            row[name] = fn(sk, mapping, result.motion, floor) if name == "foot_skate" else fn(sk, mapping, result.motion)
+            row[name] = JOINT_METRICS[name](tgt.skeleton, result.pair.target.mapping, result.motion, floor)
     atomic_write_text(Path(out_path), "".join(json.dumps(r) + "\n" for r in rows))
     return rows
 
