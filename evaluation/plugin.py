@@ -23,11 +23,14 @@ def report_metrics(ctx: ReportContext) -> dict:
 
 
 def configure_eval(p: argparse.ArgumentParser) -> None:
+    from refm_opt.cli import add_bvh_positions_option
+
     p.add_argument("motion", help="motion on the target's skeleton (.bvh, .glb, .gltf)")
     p.add_argument("--target", required=True, help="the skinned target character (.glb/.gltf)")
     p.add_argument("--source", help="the source clip (for Sem_sim)")
     p.add_argument("--gt", help="ground-truth motion on the target (for MSE)")
     p.add_argument("--units", default="auto", help="BVH length unit of MOTION and GT")
+    add_bvh_positions_option(p, "--bvh-positions", "BVH MOTION and GT")
     p.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
 
 
@@ -42,12 +45,12 @@ def run_eval(args: argparse.Namespace) -> int:
     target = load_target(args.target)
     if target.character is None:
         raise InputError("refm eval needs a skinned character as --target", args.target)
-    clip = load_clip(args.motion, args.units)
+    clip = load_clip(args.motion, args.units, bvh_positions=args.bvh_positions)
     motion = motion_for_skeleton(clip.motion, clip.skeleton, target.skeleton, args.motion)
     evaluator = MotionEvaluator(target.character, map_rig(target.skeleton, None, args.target))
     gt = None
     if args.gt:
-        g = load_clip(args.gt, args.units)
+        g = load_clip(args.gt, args.units, bvh_positions=args.bvh_positions)
         if g.motion.num_frames != motion.num_frames:
             raise InputError(f"ground truth has {g.motion.num_frames} frames, the motion {motion.num_frames}", args.gt)
         gt = (g.skeleton, map_rig(g.skeleton, None, args.gt), g.motion)

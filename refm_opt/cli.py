@@ -15,6 +15,8 @@ from importlib import resources
 from pathlib import Path
 
 from refm_opt.errors import InputError
+from refm_opt.io.bvh_positions import POSITION_CONVENTIONS
+from refm_opt.skeleton import MAX_FPS, check_fps
 
 log = logging.getLogger("refm")
 EXIT_BAD_INPUT = 2
@@ -26,13 +28,15 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--init", default="copy", choices=sorted(INITIALISERS), help="initialisation (default copy)")
     p.add_argument("--refine", default="none", choices=sorted(REFINERS), help="refinement (default none)")
-    p.add_argument("--fps", type=float, help="output frame rate (default: the source's)")
+    p.add_argument("--fps", type=fps_argument, help=f"output frame rate in (0, {MAX_FPS:g}] (default: the source's)")
     p.add_argument("--frames", metavar="A:B", help="source frames A to B-1 (Python slice)")
     p.add_argument("--map", dest="source_map", metavar="FILE", help="TOML joint mapping for the source rig")
     p.add_argument("--target-map", metavar="FILE", help="TOML joint mapping for the target rig")
     p.add_argument("--units", dest="source_units", default="auto",
                    help="source BVH length unit: auto, m, dm, cm, mm, in, or metres per unit")
     p.add_argument("--target-units", default="auto", help="target BVH length unit (as --units)")
+    add_bvh_positions_option(p, "--bvh-positions", "source BVH")
+    add_bvh_positions_option(p, "--target-bvh-positions", "target BVH")
     p.add_argument("--source-base", default="auto", choices=("auto", "rest", "first"),
                    help="pose the source's T-pose reference is built from (default auto)")
     p.add_argument("--target-base", default="auto", choices=("auto", "rest", "first"),
@@ -45,6 +49,21 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", dest="energy_config", metavar="FILE", help="--refine direct: TOML energy weights")
 
 
+def fps_argument(text: str) -> float:
+    """argparse type of a frame rate: a finite number in (0, MAX_FPS]."""
+    try:
+        return check_fps(text)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(exc.detail) from None
+
+
+def add_bvh_positions_option(p: argparse.ArgumentParser, flag: str, what: str) -> None:
+    """Add ``flag`` choosing how a BVH file's position channels are read (see ``refm_opt.io.bvh_positions``)."""
+    p.add_argument(flag, default="auto", choices=POSITION_CONVENTIONS,
+                   help=f"{what}: position channels are the translation (absolute, Blender), added to the OFFSET "
+                        "(relative, iClone), or auto: decided per file (default)")
+
+
 def _options(args: argparse.Namespace):
     from refm_opt.pipeline import RetargetOptions
 
@@ -52,6 +71,7 @@ def _options(args: argparse.Namespace):
         init=args.init, refine=args.refine, fps=args.fps, frames=args.frames, source_map=args.source_map,
         target_map=args.target_map, source_units=args.source_units, target_units=args.target_units,
         source_base=args.source_base, target_base=args.target_base, animation=args.animation,
+        source_bvh_positions=args.bvh_positions, target_bvh_positions=args.target_bvh_positions,
         steps=args.steps, mask=args.mask, energy_config=args.energy_config,
     )
 
@@ -75,7 +95,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     path = Path(args.file)
     clip, target = None, None
     try:
-        clip = load_clip(path, args.units)
+        clip = load_clip(path, args.units, bvh_positions=args.bvh_positions)
     except InputError as exc:
         if path.suffix.lower() == ".bvh" or "no animation" not in exc.detail:
             raise
@@ -96,6 +116,8 @@ def cmd_info(args: argparse.Namespace) -> int:
     if clip is not None:
         info.update(unit=clip.unit, frames=clip.motion.num_frames, fps=clip.motion.fps,
                     duration_s=round((clip.motion.num_frames - 1) / clip.motion.fps, 4))
+        if clip.bvh_positions is not None:
+            info["bvh_positions"] = clip.bvh_positions.report()
     if target is not None and target.character is not None:
         info.update(vertices=target.character.num_vertices, triangles=int(target.character.faces.shape[0]))
     try:
@@ -114,6 +136,8 @@ def cmd_info(args: argparse.Namespace) -> int:
     print(f"joints    {names}")
     if clip is not None:
         print(f"motion    {info['frames']} frames at {info['fps']:g} fps ({info['duration_s']:.2f} s), unit {info['unit']}")
+    if "bvh_positions" in info:
+        print(f"positions {info['bvh_positions']['convention']} ({info['bvh_positions']['reason']})")
     if "vertices" in info:
         print(f"mesh      {info['vertices']} vertices, {info['triangles']} triangles")
     m = info["mapping"]
@@ -230,6 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="print skeleton, frames, fps and mapping coverage of a file")
     p.add_argument("file")
     p.add_argument("--units", default="auto", help="BVH length unit (as retarget --units)")
+    add_bvh_positions_option(p, "--bvh-positions", "BVH")
     p.add_argument("--map", metavar="FILE", help="TOML joint mapping")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_info)

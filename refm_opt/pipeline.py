@@ -18,9 +18,9 @@ from refm_opt.canonical import topology
 from refm_opt.canonicaliser import canonicalise, decanonicalise
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.errors import InputError
-from refm_opt.io.atomic import atomic_write_text
-from refm_opt.io.bvh import write_bvh
-from refm_opt.io.gltf_write import write_glb
+from refm_opt.io.atomic import atomic_write_all, atomic_write_bytes
+from refm_opt.io.bvh import bvh_text
+from refm_opt.io.gltf_write import glb_bytes
 from refm_opt.io.loaders import LoadedClip, LoadedTarget, load_clip, load_target
 from refm_opt.mapping.rig_mapping import map_rig
 from refm_opt.plugins import ReportContext, registry
@@ -28,7 +28,7 @@ from refm_opt.resample import parse_frame_range, resample
 from refm_opt.refine_direct import direct_config, refine_direct
 from refm_opt.retarget.copy_init import Rig, RigPair, copy_retarget, prepare_pair
 from refm_opt.retarget.ik_init import ik_retarget
-from refm_opt.skeleton import Motion
+from refm_opt.skeleton import Motion, check_fps
 from refm_opt.solver import SolverConfig
 
 log = logging.getLogger(__name__)
@@ -61,6 +61,8 @@ class RetargetOptions:
     source_base: str = "auto"
     target_base: str = "auto"
     animation: int | str = 0
+    source_bvh_positions: str = "auto"
+    target_bvh_positions: str = "auto"
     steps: int = SolverConfig.steps
     mask: str = SolverConfig.mask
     energy_config: str | Path | None = None
@@ -101,13 +103,16 @@ def mapping_report(pair: RigPair) -> dict:
     }
 
 
-def _check_paths(source: Path, target: Path, output: Path) -> None:
+def _check_paths(source: Path, target: Path, output: Path, report: Path | None = None) -> None:
     if output.suffix.lower() not in OUTPUT_SUFFIXES:
         raise InputError(f"output must end in {' or '.join(OUTPUT_SUFFIXES)}", output)
-    out = output.resolve()
-    for p in (source, target):
-        if p.exists() and out == p.resolve():
-            raise InputError("the output would overwrite an input file", output)
+    outputs = [output] + ([report] if report is not None else [])
+    for out in outputs:
+        for p in (source, target):
+            if p.exists() and out.resolve() == p.resolve():
+                raise InputError("the output would overwrite an input file", out)
+    if report is not None and report.resolve() == output.resolve():
+        raise InputError("the report and the motion output are the same file", report)
 
 
 def prepare_source(clip: LoadedClip, options: RetargetOptions) -> Motion:
@@ -119,8 +124,8 @@ def prepare_source(clip: LoadedClip, options: RetargetOptions) -> Motion:
         except ValueError as exc:
             raise InputError(str(exc), clip.path, "--frames") from None
         motion = motion.frames(a, b)
-    if options.fps:
-        motion = resample(motion, float(options.fps))
+    if options.fps is not None:
+        motion = resample(motion, check_fps(options.fps, clip.path, "--fps"))
     return motion
 
 
@@ -158,6 +163,8 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
         "reference_pose": {"source": pair.source_ref.base, "target": pair.target_ref.base},
         "timings_s": {"prepare": t_prep - t0, "init": t_init - t_prep, "refine": t_refine - t_init},
         "mapping": mapping_report(pair),
+        "bvh_positions": {side: None if loaded.bvh_positions is None else loaded.bvh_positions.report()
+                          for side, loaded in (("source", clip), ("target", target))},
     }
     report.update(refine_report)
     if with_metrics:
@@ -169,34 +176,44 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
     return RetargetResult(out, pair, target, report)
 
 
-def write_motion(path: str | Path, result: RetargetResult) -> None:
-    """Write the retargeted motion as BVH (target skeleton) or GLB (target character) by extension."""
+def motion_file_bytes(path: str | Path, result: RetargetResult) -> bytes:
+    """The content of the output file ``path``: BVH (target skeleton) or GLB (target character) by extension.
+
+    A BVH target keeps its channel layout, unit and position convention; other BVH outputs are in metres,
+    absolute positions (see ``refm_opt.io.bvh``).
+    """
     path = Path(path)
     target = result.target
     if path.suffix.lower() == ".bvh":
         channels = target.bvh_channels
         units = target.unit if target.bvh_channels is not None else "m"
-        write_bvh(path, target.skeleton, result.motion, channels, units)
-    else:
-        write_glb(path, target.skeleton, target.character, result.motion)
+        positions = "absolute" if target.bvh_positions is None else target.bvh_positions.convention
+        return bvh_text(target.skeleton, result.motion, channels, units, positions).encode("utf-8")
+    return glb_bytes(target.skeleton, target.character, result.motion)
+
+
+def write_motion(path: str | Path, result: RetargetResult) -> None:
+    """Write the retargeted motion atomically (see ``motion_file_bytes``)."""
+    atomic_write_bytes(path, motion_file_bytes(path, result))
 
 
 def retarget_files(
     source: str | Path, target: str | Path, output: str | Path, options: RetargetOptions | None = None,
     report_path: str | Path | None = None,
 ) -> dict:
-    """Read, retarget, write the output (atomically) and optionally a JSON report; returns the report."""
+    """Read, retarget, write the output and optionally a JSON report, all or nothing; returns the report."""
     options = options or RetargetOptions()
     t0 = time.perf_counter()
     source, target, output = Path(source), Path(target), Path(output)
-    _check_paths(source, target, output)
-    clip = load_clip(source, options.source_units, options.animation)
-    tgt = load_target(target, options.target_units)
+    _check_paths(source, target, output, None if report_path is None else Path(report_path))
+    clip = load_clip(source, options.source_units, options.animation, bvh_positions=options.source_bvh_positions)
+    tgt = load_target(target, options.target_units, options.target_bvh_positions)
     result = retarget(clip, tgt, options, with_metrics=report_path is not None)
-    write_motion(output, result)
+    files = {output: motion_file_bytes(output, result)}
     report = dict(result.report)
     report["output"] = str(output)
     report["wall_time_s"] = time.perf_counter() - t0
     if report_path is not None:
-        atomic_write_text(report_path, json.dumps(report, indent=2))
+        files[Path(report_path)] = json.dumps(report, indent=2).encode("utf-8")
+    atomic_write_all(files)
     return report

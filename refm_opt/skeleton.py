@@ -15,6 +15,7 @@ import numpy as np
 from refm_opt import quaternion as quat
 from refm_opt.errors import InputError
 
+MAX_FPS = 1000.0  # frames per second; above this a frame rate is taken for a malformed value
 
 def _unit_rows(q: np.ndarray) -> np.ndarray:
     """``q`` (..., 4) with rows renormalised only where they are not unit already (keeps bits intact)."""
@@ -130,6 +131,17 @@ class Skeleton:
         return Skeleton(self.names, self.parents, self.offsets * factor, self.rest_rotations, self.is_end)
 
 
+def check_fps(fps: float, path: str | None = None, where: str | None = None) -> float:
+    """``fps`` as a float if it is a finite rate in (0, ``MAX_FPS``]; else ``InputError`` naming ``path`` and ``where``."""
+    try:
+        value = float(fps)
+    except (TypeError, ValueError):
+        raise InputError(f"frame rate must be a number, got {fps!r}", path, where) from None
+    if not (np.isfinite(value) and 0 < value <= MAX_FPS):
+        raise InputError(f"frame rate must be in (0, {MAX_FPS:g}] frames per second, got {fps!r}", path, where)
+    return value
+
+
 @dataclass(frozen=True, eq=False)
 class Motion:
     """Skeletal animation: local rotations and root translation per frame.
@@ -162,8 +174,7 @@ class Motion:
             raise InputError("the clip has no frames (empty clip)")
         if tr.shape != (T, 3):
             raise InputError(f"root_translation must be ({T}, 3), got {tr.shape}")
-        if not (np.isfinite(self.fps) and self.fps > 0):
-            raise InputError(f"fps must be a positive number, got {self.fps!r}")
+        check_fps(self.fps)
         for arr, what in ((rot, "rotation"), (tr, "root translation")):
             bad = ~np.isfinite(arr.reshape(T, -1)).all(axis=-1)
             if bad.any():

@@ -5,9 +5,19 @@ Conventions handled here, at the edge:
 - Rotation channels are applied in the order listed (``Zrotation Yrotation
   Xrotation`` means ``R = Rz @ Ry @ Rx``), any order, in degrees in the file
   and radians inside.
-- Position channels (on any joint) are *added* to the joint's OFFSET: the
-  channel is the displacement from the rest offset. Files with a zero root
-  OFFSET read the same under either convention; the writer follows this one.
+- Position channels (on any joint) follow one of two conventions,
+  ``absolute`` (the channel is the translation: Blender's exporter and
+  importer, the Holden-style readers) or ``relative`` (the channel is added
+  to the OFFSET: iClone). ``positions="auto"`` picks one per file by the
+  rule in ``refm_opt.io.bvh_positions``; the clip records the choice and
+  why. New files are written ``absolute`` (OFFSET = rest translation,
+  channels = the translation, as Blender writes and reads); a writer given
+  a file's own convention (a BVH target) keeps it.
+- The frame count in the header must match the frames present (a file
+  holding more or fewer frames is refused); the frame rate must lie in
+  (0, 1000] fps, and frame times are written with ten significant digits.
+- The hierarchy is parsed and written without recursion, so skeletons of
+  any depth are read.
 - ``End Site`` blocks become joints with ``is_end=True`` named
   ``<parent>_End`` (or with a numeric suffix where that name is taken).
 - Lengths are converted to metres by ``units`` (a name, a factor or
@@ -26,12 +36,21 @@ import numpy as np
 from refm_opt import quaternion as quat
 from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_open
-from refm_opt.skeleton import Motion, Skeleton
+from refm_opt.io.bvh_positions import (
+    POSITION_CONVENTIONS,
+    PositionChoice,
+    channel_values,
+    choose_convention,
+    local_translations,
+)
+from refm_opt.io.input_file import read_input_text
+from refm_opt.skeleton import Motion, Skeleton, check_fps
 from refm_opt.units import guess_unit, skeleton_span, unit_factor
 
 _CHANNEL = re.compile(r"^([xyz])(position|rotation)$", re.IGNORECASE)
 DEFAULT_ROT_CHANNELS = ("Zrotation", "Yrotation", "Xrotation")
 DEFAULT_POS_CHANNELS = ("Xposition", "Yposition", "Zposition")
+MAX_CHANNELS = 6  # three position and three rotation channels
 
 
 @dataclass(frozen=True)
@@ -47,12 +66,15 @@ class BvhClip:
         writer can reproduce the layout.
     unit : str
         The unit the file was read in (name or factor as text).
+    positions : PositionChoice
+        How the position channels were read (``absolute`` or ``relative``) and why.
     """
 
     skeleton: Skeleton
     motion: Motion
     channels: tuple[tuple[str, ...], ...]
     unit: str
+    positions: PositionChoice = PositionChoice("absolute", "default")
 
 
 class _Tokens:
@@ -113,57 +135,63 @@ def _parse_hierarchy(tokens: _Tokens):
     if tok.upper() != "ROOT":
         raise InputError(f"expected 'ROOT', found {tok!r}", path, f"line {line}")
 
-    def joint(parent: int, name_line: int, end: bool, name: str) -> None:
-        if name in names:
+    used: set[str] = set()
+    open_joints: list[list] = []  # [index, line of its name, has an OFFSET] of every joint whose block is open
+
+    def open_joint(parent: int, name_line: int, end: bool, name: str) -> None:
+        if name in used:
             raise InputError(f"joint name {name!r} is used twice", path, f"line {name_line}")
-        idx = len(names)
+        used.add(name)
         names.append(name)
         parents.append(parent)
         is_end.append(end)
         channels.append(())
         offsets.append(np.zeros(3))
         tokens.expect("{")
-        have_offset = False
-        while True:
-            tok, line = tokens.next()
-            key = tok.upper()
-            if key == "}":
-                break
-            if key == "OFFSET":
-                offsets[idx] = tokens.floats(3)
-                have_offset = True
-            elif key == "CHANNELS" and not end:
-                cnt_tok, cnt_line = tokens.next()
-                if not cnt_tok.isdigit():
-                    raise InputError(f"expected a channel count, found {cnt_tok!r}", path, f"line {cnt_line}")
-                chans = []
-                for _ in range(int(cnt_tok)):
-                    c, cl = tokens.next()
-                    m = _CHANNEL.match(c)
-                    if not m:
-                        raise InputError(f"unknown channel {c!r} on joint {name!r}", path, f"line {cl}")
-                    chans.append(m.group(1).upper() + m.group(2).lower())
-                if len(set(chans)) != len(chans):
-                    raise InputError(f"joint {name!r} lists a channel twice: {chans}", path, f"line {cnt_line}")
-                channels[idx] = tuple(chans)
-            elif key == "JOINT" and not end:
-                child, cline = tokens.next()
-                joint(idx, cline, False, child)
-            elif key == "END" and not end:
-                tokens.expect("Site")
-                base = f"{name}_End"
-                end_name, k = base, 1
-                while end_name in names:
-                    k += 1
-                    end_name = f"{base}{k}"
-                joint(idx, line, True, end_name)
-            else:
-                raise InputError(f"unexpected {tok!r} in joint {name!r}", path, f"line {line}")
-        if not have_offset:
-            raise InputError(f"joint {name!r} has no OFFSET", path, f"line {name_line}")
+        open_joints.append([len(names) - 1, name_line, False])
 
     root_name, root_line = tokens.next()
-    joint(-1, root_line, False, root_name)
+    open_joint(-1, root_line, False, root_name)
+    while open_joints:
+        idx, name_line, _ = open_joints[-1]
+        name, end = names[idx], is_end[idx]
+        tok, line = tokens.next()
+        key = tok.upper()
+        if key == "}":
+            if not open_joints[-1][2]:
+                raise InputError(f"joint {name!r} has no OFFSET", path, f"line {name_line}")
+            open_joints.pop()
+        elif key == "OFFSET":
+            offsets[idx] = tokens.floats(3)
+            open_joints[-1][2] = True
+        elif key == "CHANNELS" and not end:
+            cnt_tok, cnt_line = tokens.next()
+            if not cnt_tok.isdigit() or int(cnt_tok) > MAX_CHANNELS:
+                raise InputError(f"expected a channel count of 0 to {MAX_CHANNELS}, found {cnt_tok!r}", path,
+                                 f"line {cnt_line}")
+            chans = []
+            for _ in range(int(cnt_tok)):
+                c, cl = tokens.next()
+                m = _CHANNEL.match(c)
+                if not m:
+                    raise InputError(f"unknown channel {c!r} on joint {name!r}", path, f"line {cl}")
+                chans.append(m.group(1).upper() + m.group(2).lower())
+            if len(set(chans)) != len(chans):
+                raise InputError(f"joint {name!r} lists a channel twice: {chans}", path, f"line {cnt_line}")
+            channels[idx] = tuple(chans)
+        elif key == "JOINT" and not end:
+            child, cline = tokens.next()
+            open_joint(idx, cline, False, child)
+        elif key == "END" and not end:
+            tokens.expect("Site")
+            base = f"{name}_End"
+            end_name, k = base, 1
+            while end_name in used:
+                k += 1
+                end_name = f"{base}{k}"
+            open_joint(idx, line, True, end_name)
+        else:
+            raise InputError(f"unexpected {tok!r} in joint {name!r}", path, f"line {line}")
     if tokens.pos < len(tokens.items):
         tok, line = tokens.peek()
         raise InputError(
@@ -198,6 +226,7 @@ def _parse_motion(lines: list[str], start: int, num_channels: int, path: str) ->
         raise InputError(f"frame time {value!r} is not a number", path, f"line {i}") from None
     if not (np.isfinite(frame_time) and frame_time > 0):
         raise InputError(f"frame time must be positive, got {value!r}", path, f"line {i}")
+    check_fps(1.0 / frame_time, path, f"line {i} (frame time {value})")
     if frames <= 0:
         raise InputError(f"the clip has {frames} frames (empty clip)", path, f"line {i - 1}")
     body = lines[i:]
@@ -227,6 +256,10 @@ def _parse_motion(lines: list[str], start: int, num_channels: int, path: str) ->
                 break
         raise InputError(f"the header says {frames} frames but only {k} are present (file truncated?)", path,
                          f"line {len(lines)}")
+    if len(rows) > frames:
+        extra_line = i + 1 + [n for n, ln in enumerate(body) if ln.strip()][frames]
+        raise InputError(f"the header says {frames} frames but the file holds {len(rows)}; fix the 'Frames:' line",
+                         path, f"line {extra_line}")
     data = data.reshape(frames, num_channels)
     if not np.isfinite(data).all():
         t, c = np.argwhere(~np.isfinite(data))[0]
@@ -270,7 +303,7 @@ def _snap_fps(frame_time: float) -> float:
     return float(round(fps)) if abs(fps - round(fps)) < 0.01 else fps
 
 
-def read_bvh(path: str | Path, units: str | float = "auto") -> BvhClip:
+def read_bvh(path: str | Path, units: str | float = "auto", positions: str = "auto") -> BvhClip:
     """Read a BVH file.
 
     Parameters
@@ -278,10 +311,12 @@ def read_bvh(path: str | Path, units: str | float = "auto") -> BvhClip:
     path : file to read.
     units : ``"auto"`` (guess from the skeleton's span, see ``refm_opt.units``),
         a unit name (``m, dm, cm, mm, in``) or metres per file unit.
+    positions : ``"auto"``, ``"absolute"`` or ``"relative"``: how position
+        channels relate to OFFSETs (see ``refm_opt.io.bvh_positions``).
 
     Returns
     -------
-    BvhClip with skeleton, motion (T frames), channel layout and unit.
+    BvhClip with skeleton, motion (T frames), channel layout, unit and the position convention read.
 
     Raises
     ------
@@ -289,10 +324,9 @@ def read_bvh(path: str | Path, units: str | float = "auto") -> BvhClip:
     non-finite input, zero frames, duplicate joints or unknown channels.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace")
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror}", path) from None
+    if positions not in POSITION_CONVENTIONS:
+        raise InputError(f"BVH positions must be one of {', '.join(POSITION_CONVENTIONS)}, got {positions!r}", path)
+    text = read_input_text(path)
     lines = text.splitlines()
     spath = str(path)
     tokens = _Tokens(lines, spath)
@@ -312,16 +346,16 @@ def read_bvh(path: str | Path, units: str | float = "auto") -> BvhClip:
         unit_name = str(units)
 
     rotations = quat.identity((frames, J))
-    translations = np.broadcast_to(offsets, (frames, J, 3)).copy()
-    animated_translation = np.zeros(J, bool)
+    values = np.zeros((frames, J, 3))
+    has_channel = np.zeros((J, 3), bool)
     # Group joints by rotation-channel sequence so each group converts at once.
     groups: dict[str, tuple[list[int], list[list[int]]]] = {}
     col = 0
     for j, chans in enumerate(channels):
         for k, c in enumerate(chans):
             if c.endswith("position"):
-                translations[:, j, "XYZ".index(c[0])] += data[:, col + k]
-                animated_translation[j] = True
+                values[:, j, "XYZ".index(c[0])] = data[:, col + k]
+                has_channel[j, "XYZ".index(c[0])] = True
         axes = "".join(c[0] for c in chans if c.endswith("rotation"))
         if axes:
             joints, cols = groups.setdefault(axes, ([], []))
@@ -331,10 +365,13 @@ def read_bvh(path: str | Path, units: str | float = "auto") -> BvhClip:
     for axes, (joints, cols) in groups.items():
         rotations[:, joints] = _rotation_from_channels(axes, data[:, np.array(cols)])
 
-    skeleton = Skeleton(tuple(names), np.array(parents), offsets * scale, quat.identity((J,)), np.array(is_end))
-    joint_tr = translations * scale if animated_translation[1:].any() else None
-    motion = Motion(rotations, translations[:, 0] * scale, _snap_fps(frame_time), joint_tr)
-    return BvhClip(skeleton, motion, tuple(channels), unit_name)
+    file_skeleton = Skeleton(tuple(names), np.array(parents), offsets, quat.identity((J,)), np.array(is_end))
+    fps = _snap_fps(frame_time)
+    choice = choose_convention(file_skeleton, rotations, values, has_channel, positions)
+    translations = local_translations(offsets, values, has_channel, choice.convention)
+    joint_tr = translations * scale if has_channel[1:].any() else None
+    motion = Motion(rotations, translations[:, 0] * scale, fps, joint_tr)
+    return BvhClip(file_skeleton.scaled(scale), motion, tuple(channels), unit_name, choice)
 
 
 def default_channels(skeleton: Skeleton, motion: Motion | None = None) -> tuple[tuple[str, ...], ...]:
@@ -374,6 +411,7 @@ def bvh_text(
     motion: Motion,
     channels: tuple[tuple[str, ...], ...] | None = None,
     units: str | float = "m",
+    positions: str = "absolute",
 ) -> str:
     """BVH file content for ``motion`` on ``skeleton``.
 
@@ -384,6 +422,9 @@ def bvh_text(
         ``default_channels``. Layouts a BVH cannot express exactly (fewer than
         three rotation channels) are widened to three.
     units : unit of the written lengths (``"m"``, ``"cm"``, ... or metres per unit).
+    positions : ``"absolute"`` (default: OFFSET = rest translation, channels =
+        the translation, as Blender writes and reads) or ``"relative"``
+        (channels = translation - OFFSET), e.g. a BVH target's own convention.
 
     Notes
     -----
@@ -391,7 +432,7 @@ def bvh_text(
     offsets with identity rotations, and every channel holds the absolute
     local rotation, so world joint positions are preserved exactly.
     Numbers are written with nine significant digits (rotations in degrees,
-    unwrapped over time).
+    unwrapped over time), the frame time with ten.
     """
     motion.check_skeleton(skeleton)
     if channels is None:
@@ -406,15 +447,21 @@ def bvh_text(
     )
     local_tr[:, 0] = motion.root_translation
     needs_pos = np.any(np.abs(local_tr - skeleton.offsets[None]) > 1e-9, axis=(0, 2))
+    written = channel_values(local_tr, skeleton.offsets, positions) * scale
     out = io.StringIO()
     columns: list[np.ndarray] = []
-
-    def write_joint(j: int, depth: int) -> None:
+    out.write("HIERARCHY\n")
+    stack: list[tuple[int, int, bool]] = [(0, 0, False)]  # (joint, depth, closing)
+    while stack:
+        j, depth, closing = stack.pop()
         ind = "\t" * depth
+        if closing:
+            out.write(f"{ind}}}\n")
+            continue
         if skeleton.is_end[j]:
             out.write(f"{ind}End Site\n{ind}{{\n")
             out.write(f"{ind}\tOFFSET {_fmt_vec(skeleton.offsets[j] * scale)}\n{ind}}}\n")
-            return
+            continue
         kw = "ROOT" if j == 0 else "JOINT"
         out.write(f"{ind}{kw} {skeleton.names[j]}\n{ind}{{\n")
         out.write(f"{ind}\tOFFSET {_fmt_vec(skeleton.offsets[j] * scale)}\n")
@@ -423,17 +470,10 @@ def bvh_text(
         rot_order = "".join(c[0] for c in chans if c.endswith("rotation"))
         eul = np.rad2deg(quat.unwrap_euler(quat.to_euler(motion.rotations[:, j], rot_order)))
         for c in chans:
-            if c.endswith("position"):
-                columns.append((local_tr[:, j, "XYZ".index(c[0])] - skeleton.offsets[j, "XYZ".index(c[0])]) * scale)
-            else:
-                columns.append(eul[:, rot_order.index(c[0])])
-        for child in skeleton.children[j]:
-            write_joint(child, depth + 1)
-        out.write(f"{ind}}}\n")
-
-    out.write("HIERARCHY\n")
-    write_joint(0, 0)
-    out.write(f"MOTION\nFrames: {T}\nFrame Time: {1.0 / motion.fps:.8f}\n")
+            columns.append(written[:, j, "XYZ".index(c[0])] if c.endswith("position") else eul[:, rot_order.index(c[0])])
+        stack.append((j, depth, True))
+        stack.extend((child, depth + 1, False) for child in reversed(skeleton.children[j]))
+    out.write(f"MOTION\nFrames: {T}\nFrame Time: {1.0 / motion.fps:.10g}\n")
     table = np.stack(columns, axis=1) if columns else np.zeros((T, 0))
     np.savetxt(out, table, fmt="%.9g", delimiter=" ")
     return out.getvalue()
@@ -449,8 +489,9 @@ def write_bvh(
     motion: Motion,
     channels: tuple[tuple[str, ...], ...] | None = None,
     units: str | float = "m",
+    positions: str = "absolute",
 ) -> None:
     """Write ``motion`` on ``skeleton`` to a BVH file atomically (see ``bvh_text``)."""
-    text = bvh_text(skeleton, motion, channels, units)
+    text = bvh_text(skeleton, motion, channels, units, positions)
     with atomic_open(path, "w", encoding="utf-8") as fh:
         fh.write(text)
