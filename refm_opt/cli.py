@@ -28,7 +28,7 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--init", default="copy", choices=sorted(INITIALISERS), help="initialisation (default copy)")
     p.add_argument("--refine", default="none", choices=sorted(REFINERS), help="refinement (default none)")
-    p.add_argument("--fps", type=fps_argument, help=f"output frame rate in (0, {MAX_FPS:g}] (default: the source's)")
+    p.add_argument("--fps", help=f"output frame rate in (0, {MAX_FPS:g}] (default: the source's)")
     p.add_argument("--frames", metavar="A:B", help="source frames A to B-1 (Python slice)")
     p.add_argument("--map", dest="source_map", metavar="FILE", help="TOML joint mapping for the source rig")
     p.add_argument("--target-map", metavar="FILE", help="TOML joint mapping for the target rig")
@@ -49,14 +49,6 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", dest="energy_config", metavar="FILE", help="--refine direct: TOML energy weights")
 
 
-def fps_argument(text: str) -> float:
-    """argparse type of a frame rate: a finite number in (0, MAX_FPS]."""
-    try:
-        return check_fps(text)
-    except InputError as exc:
-        raise argparse.ArgumentTypeError(exc.detail) from None
-
-
 def add_bvh_positions_option(p: argparse.ArgumentParser, flag: str, what: str) -> None:
     """Add ``flag`` choosing how a BVH file's position channels are read (see ``refm_opt.io.bvh_positions``)."""
     p.add_argument(flag, default="auto", choices=POSITION_CONVENTIONS,
@@ -68,7 +60,8 @@ def _options(args: argparse.Namespace):
     from refm_opt.pipeline import RetargetOptions
 
     return RetargetOptions(
-        init=args.init, refine=args.refine, fps=args.fps, frames=args.frames, source_map=args.source_map,
+        init=args.init, refine=args.refine, fps=None if args.fps is None else check_fps(args.fps, where="--fps"),
+        frames=args.frames, source_map=args.source_map,
         target_map=args.target_map, source_units=args.source_units, target_units=args.target_units,
         source_base=args.source_base, target_base=args.target_base, animation=args.animation,
         source_bvh_positions=args.bvh_positions, target_bvh_positions=args.target_bvh_positions,

@@ -36,8 +36,15 @@ def identity(shape: tuple[int, ...] = ()) -> np.ndarray:
 
 
 def normalize(q: np.ndarray, eps: float = 1e-12) -> np.ndarray:
-    """Scale ``q`` (..., 4) to unit norm; zero quaternions become identity."""
+    """Scale ``q`` (..., 4) to unit norm; zero quaternions become identity.
+
+    Rows are first divided by their largest component, so finite inputs near the float range (1e308) do not
+    overflow the norm.
+    """
     q = np.asarray(q, dtype=float)
+    big = np.abs(q).max(axis=-1, keepdims=True)
+    if np.any(big > 1e150):
+        q = q / np.where(big > 1e150, big, 1.0)
     n = np.linalg.norm(q, axis=-1, keepdims=True)
     out = q / np.maximum(n, eps)
     bad = n[..., 0] < eps

@@ -41,6 +41,7 @@ from refm_opt.skeleton import Character, Motion, Skeleton
 
 log = logging.getLogger(__name__)
 MAX_INFLUENCES = 4
+UBYTE, USHORT, UINT, FLOAT = 5121, 5123, 5125, 5126
 
 
 @dataclass(frozen=True)
@@ -133,7 +134,8 @@ def _rig(doc: pygltflib.GLTF2, reader: BufferReader, skin_index: int) -> GltfRig
 
     ibm = None
     if skin.inverseBindMatrices is not None:
-        ibm = reader.accessor(skin.inverseBindMatrices, "inverse bind matrices").reshape(-1, 4, 4).transpose(0, 2, 1)
+        ibm = reader.accessor(skin.inverseBindMatrices, "inverse bind matrices", ("MAT4",), (FLOAT,))
+        ibm = ibm.reshape(-1, 4, 4).transpose(0, 2, 1)
         if ibm.shape[0] != len(skin_joints):
             raise InputError(f"skin {skin_index} has {len(skin_joints)} joints but {ibm.shape[0]} bind matrices", path)
     bind_of = {}
@@ -195,7 +197,7 @@ def _ancestor_iter(parent: np.ndarray, n: int):
 def _triangles(prim: pygltflib.Primitive, reader: BufferReader, count: int, what: str) -> np.ndarray | None:
     mode = 4 if prim.mode is None else prim.mode
     idx = (
-        reader.accessor(prim.indices, f"{what} indices")[:, 0].astype(np.int64)
+        reader.accessor(prim.indices, f"{what} indices", ("SCALAR",), (UBYTE, USHORT, UINT))[:, 0].astype(np.int64)
         if prim.indices is not None else np.arange(count)
     )
     if idx.size and (idx.min() < 0 or idx.max() >= count):
@@ -221,9 +223,23 @@ def _skin_attributes(prim: pygltflib.Primitive, reader: BufferReader, what: str)
         w_acc = getattr(attrs, f"WEIGHTS_{k}", None)
         if j_acc is None or w_acc is None:
             break
-        joint_sets.append(reader.accessor(j_acc, f"{what} JOINTS_{k}").astype(np.int64))
-        weight_sets.append(reader.accessor(w_acc, f"{what} WEIGHTS_{k}"))
+        joint_sets.append(reader.accessor(j_acc, f"{what} JOINTS_{k}", ("VEC4",), (UBYTE, USHORT)).astype(np.int64))
+        weight_sets.append(reader.accessor(w_acc, f"{what} WEIGHTS_{k}", ("VEC4",), (FLOAT, UBYTE, USHORT)))
+        if joint_sets[-1].shape[0] != weight_sets[-1].shape[0]:
+            raise InputError(f"{what}: JOINTS_{k} has {joint_sets[-1].shape[0]} vertices, WEIGHTS_{k} "
+                             f"{weight_sets[-1].shape[0]}", reader.path, f"field attributes.WEIGHTS_{k}")
+    if not joint_sets:
+        raise InputError(f"{what}: a skinned primitive needs both JOINTS_0 and WEIGHTS_0", reader.path,
+                         "field attributes.WEIGHTS_0")
     return np.concatenate(joint_sets, axis=1), np.concatenate(weight_sets, axis=1)
+
+
+def _check_weights(weights: np.ndarray, what: str, path: Path) -> None:
+    """Refuse negative skin weights (V, N), naming the first vertex (non-finite ones the accessor refuses)."""
+    bad = np.argwhere(weights < 0)
+    if bad.size:
+        v, k = (int(x) for x in bad[0])
+        raise InputError(f"{what}: vertex {v} has a negative skin weight {weights[v, k]:g} (slot {k})", path, f"vertex {v}")
 
 
 def top_k_weights(joints: np.ndarray, weights: np.ndarray, k: int = MAX_INFLUENCES) -> tuple[np.ndarray, np.ndarray]:
@@ -274,15 +290,13 @@ def read_gltf_character(path: str | Path) -> Character:
             continue
         if not 0 <= node.mesh < len(doc.meshes):
             raise InputError(f"node {node_id} refers to mesh {node.mesh}, which does not exist", path)
-        rigid_joint = None
-        if node.skin is None:
-            k = node_id
-            while k != -1 and k not in node_to_joint:
-                k = int(parent[k])
-            if k == -1:
-                log.info("%s: skipping unskinned mesh node %r (not under the skeleton)", path, node.name)
-                continue
-            rigid_joint = node_to_joint[k]
+        k = node_id
+        while k != -1 and k not in node_to_joint:
+            k = int(parent[k])
+        if node.skin is None and k == -1:
+            log.info("%s: skipping unskinned mesh node %r (not under the skeleton)", path, node.name)
+            continue
+        node_joint = 0 if k == -1 else node_to_joint[k]  # the joint the mesh node hangs from (the root if none)
         skin_map = None
         if node.skin is not None:
             joints_here = doc.skins[node.skin].joints
@@ -295,7 +309,7 @@ def read_gltf_character(path: str | Path) -> Character:
             what = f"mesh {doc.meshes[node.mesh].name or node.mesh!r} primitive {p}"
             if prim.attributes.POSITION is None:
                 continue
-            pos = reader.accessor(prim.attributes.POSITION, f"{what} POSITION")
+            pos = reader.accessor(prim.attributes.POSITION, f"{what} POSITION", ("VEC3",), (FLOAT,))
             tris = _triangles(prim, reader, pos.shape[0], what)
             if tris is None:
                 continue
@@ -303,15 +317,26 @@ def read_gltf_character(path: str | Path) -> Character:
                 if getattr(prim.attributes, "JOINTS_0", None) is None:
                     raise InputError(f"{what} is on a skinned node but has no JOINTS_0/WEIGHTS_0", path)
                 jl, wl = _skin_attributes(prim, reader, what)
+                if jl.shape[0] != pos.shape[0]:
+                    raise InputError(f"{what}: {pos.shape[0]} positions but {jl.shape[0]} skin weights", path,
+                                     "field attributes.JOINTS_0")
                 if jl.size and jl.max() >= skin_map.size:
-                    raise InputError(f"{what}: joint index {int(jl.max())} out of range of its skin", path)
+                    v = int(np.argmax(jl.max(axis=1)))
+                    raise InputError(f"{what}: joint index {int(jl.max())} out of range of its skin ({skin_map.size} joints)",
+                                     path, f"vertex {v}")
                 jl = skin_map[jl]
                 skinned_any = True
+                _check_weights(wl, what, path)
             else:
                 pos = pos @ world[node_id][:3, :3].T + world[node_id][:3, 3]
-                jl = np.full((pos.shape[0], 1), rigid_joint, dtype=np.int64)
+                jl = np.full((pos.shape[0], 1), node_joint, dtype=np.int64)
                 wl = np.ones((pos.shape[0], 1))
             j4, w4 = top_k_weights(jl, wl)
+            unbound = w4.sum(axis=1) == 0
+            if unbound.any():
+                j4[unbound], w4[unbound] = [node_joint, 0, 0, 0], [1.0, 0, 0, 0]
+                log.warning("%s: %s: %d vertices have all-zero skin weights; bound to the mesh node's joint %r",
+                            path, what, int(unbound.sum()), skeleton.names[node_joint])
             verts.append(pos)
             faces.append(tris + base)
             sj_list.append(j4)
@@ -322,13 +347,6 @@ def read_gltf_character(path: str | Path) -> Character:
     vertices = np.concatenate(verts)
     skin_j = np.concatenate(sj_list)
     skin_w = np.concatenate(sw_list)
-    unbound = skin_w.sum(axis=1) == 0
-    if np.any(unbound):
-        rest_pos = skeleton.rest_world[0]
-        d = np.linalg.norm(vertices[unbound, None] - rest_pos[None], axis=-1)
-        skin_j[unbound, 0] = np.argmin(d, axis=1)
-        skin_w[unbound] = [1.0, 0, 0, 0]
-        log.info("%s: %d vertices without weights bound to their nearest joint", path, int(unbound.sum()))
     name = path.stem
     return Character(name, skeleton, vertices, np.concatenate(faces), skin_j, skin_w)
 
@@ -418,8 +436,9 @@ def read_gltf_motion(
         if not 0 <= ch.sampler < len(anim.samplers):
             raise InputError(f"animation channel {c} refers to sampler {ch.sampler}, which does not exist", path)
         smp = anim.samplers[ch.sampler]
-        times = reader.accessor(smp.input, f"animation channel {c} times")[:, 0]
-        values = reader.accessor(smp.output, f"animation channel {c} values")
+        times = reader.accessor(smp.input, f"animation channel {c} times", ("SCALAR",), (FLOAT,))[:, 0]
+        values = reader.accessor(smp.output, f"animation channel {c} values",
+                                 ("VEC4",) if ch.target.path == "rotation" else ("VEC3",))
         interp = smp.interpolation or "LINEAR"
         per_key = 3 if interp == "CUBICSPLINE" else 1
         if values.shape[0] != times.size * per_key:
