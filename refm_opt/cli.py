@@ -142,6 +142,35 @@ def cmd_info(args: argparse.Namespace) -> int:
             print(f"missing   {', '.join(m['missing'])}")
         print(f"extra     {len(m['extra'])} joints carried through" + (f": {', '.join(m['extra'][:8])}" +
                                                                        (" ..." if len(m["extra"]) > 8 else "") if m["extra"] else ""))
+    if "error" in m or m["missing"]:
+        print(f"hint      `refm map {path} -o map.toml` writes the mapping found, with candidates for what is missing; "
+              "edit it and pass it with --map (source) or --target-map (target)")
+    return 0
+
+
+def _load_skeleton(path: Path, units: str, bvh_positions: str = "auto"):
+    """The skeleton of any readable file: a clip's, else a target's (a character or a bare skeleton)."""
+    from refm_opt.io.loaders import load_clip, load_target
+
+    try:
+        return load_clip(path, units, bvh_positions=bvh_positions).skeleton
+    except InputError as exc:
+        if path.suffix.lower() == ".bvh" or "no animation" not in exc.detail:
+            raise
+    return load_target(path).skeleton
+
+
+def cmd_map(args: argparse.Namespace) -> int:
+    from refm_opt.io.atomic import atomic_write_text
+    from refm_opt.mapping.mapping_file import mapping_toml
+    from refm_opt.mapping.rig_mapping import map_rig
+
+    path = Path(args.rig)
+    skeleton = _load_skeleton(path, args.units)
+    mapping = map_rig(skeleton, args.map, path, strict=False)
+    atomic_write_text(args.output, mapping_toml(skeleton, mapping, path.name))
+    print(f"wrote {args.output}: {len(mapping.mapped)}/65 canonical joints mapped ({mapping.scheme}), "
+          f"{len(mapping.missing)} commented out")
     return 0
 
 
@@ -251,6 +280,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", metavar="FILE", help="TOML joint mapping")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("map", help="write the joint mapping auto-detection finds, as an editable TOML file")
+    p.add_argument("rig", help="a clip or character (.bvh, .glb, .gltf, .fbx)")
+    p.add_argument("-o", "--output", required=True, help="the TOML file to write")
+    p.add_argument("--map", metavar="FILE", help="start from this TOML mapping")
+    p.add_argument("--units", default="auto", help="BVH length unit (as retarget --units)")
+    p.set_defaults(func=cmd_map)
 
     p = sub.add_parser("demo", help="retarget the embedded CMU clip onto the embedded character")
     p.add_argument("-o", "--output", default="refm_demo", help="output folder (default ./refm_demo)")

@@ -128,7 +128,9 @@ def _fill_end_joints(skeleton: Skeleton, to_rig: np.ndarray) -> None:
                 used.add(k)
 
 
-def map_rig(skeleton: Skeleton, mapping_file: str | Path | None = None, source: str | Path | None = None) -> RigMapping:
+def map_rig(
+    skeleton: Skeleton, mapping_file: str | Path | None = None, source: str | Path | None = None, strict: bool = True,
+) -> RigMapping:
     """Map ``skeleton`` onto the canonical topology.
 
     Parameters
@@ -136,6 +138,8 @@ def map_rig(skeleton: Skeleton, mapping_file: str | Path | None = None, source: 
     skeleton : the rig.
     mapping_file : optional TOML file (see module notes).
     source : the rig's file, named in errors.
+    strict : raise when a required joint is missing or the hierarchy disagrees (False: return what was found,
+        for ``refm map`` to write out).
 
     Raises
     ------
@@ -161,6 +165,8 @@ def map_rig(skeleton: Skeleton, mapping_file: str | Path | None = None, source: 
     _fill_end_joints(skeleton, to_rig)
     mapping = RigMapping(scheme if not user or auto else "user", to_rig, skeleton.names)
     missing = [n for n in REQUIRED if mapping.rig_index(n) < 0]
+    if not strict:
+        return mapping
     if missing:
         shown = ", ".join(skeleton.names[:40]) + (" ..." if skeleton.num_joints > 40 else "")
         raise InputError(
