@@ -208,3 +208,44 @@ def test_shared_iclone_clips_keep_their_reading(shared_data):
         assert 0.99 <= clip.motion.root_translation[0, 1] <= 1.13, path.name
     assert offset_clips == 57
     assert len(raised) <= 3, raised
+
+
+BLENDER = __import__("pathlib").Path(__file__).parent / "data" / "blender"
+
+
+def _world_by_name(clip):
+    pos, _ = motion_world(clip.skeleton, clip.motion)
+    return {n: pos[:, j] for j, n in enumerate(clip.skeleton.names)}
+
+
+def test_a_real_blender_export_reads_where_blender_put_the_joints():
+    """``walk30_blender_export.bvh``: Blender 5.0.1's BVH exporter (Z up, root OFFSET = rest head, absolute
+    channels) on the scene that refm wrote as ``walk30_refm.bvh``; both readings agree joint by joint."""
+    exported = read_bvh(BLENDER / "walk30_blender_export.bvh")
+    assert exported.positions.convention == "absolute" and "+Z up" in exported.positions.reason
+    assert exported.skeleton.offsets[0, 2] > 0.8  # the rest hips height: not a zero-offset file
+    ours = _world_by_name(read_bvh(BLENDER / "walk30_refm.bvh"))
+    theirs = _world_by_name(exported)
+    common = sorted(set(ours) & set(theirs))
+    assert len(common) == 65
+    for name in common:
+        x, y, z = theirs[name].T
+        np.testing.assert_allclose(np.stack([x, z, -y], 1), ours[name], atol=1e-4, err_msg=name)  # Blender Z up -> Y up
+    relative = _world_by_name(read_bvh(BLENDER / "walk30_blender_export.bvh", positions="relative"))
+    assert np.abs(relative["mixamorig:Hips"][:, 2] - theirs["mixamorig:Hips"][:, 2]).min() > 0.8  # the old misreading
+
+
+def test_blenders_importer_reads_refm_output_where_refm_put_it():
+    """``walk30_refm_in_blender.json``: the joint heads Blender 5.0.1's BVH importer gives for ``walk30_refm.bvh``
+    (written by refm, absolute convention), per frame, in the file's Y-up axes."""
+    import json
+
+    blender = json.loads((BLENDER / "walk30_refm_in_blender.json").read_text())
+    ours = _world_by_name(read_bvh(BLENDER / "walk30_refm.bvh"))
+    frames = sorted(blender, key=int)
+    assert len(frames) == 30
+    for name in blender[frames[0]]:
+        heads = np.array([blender[f][name] for f in frames])
+        np.testing.assert_allclose(heads, ours[name], atol=1e-4, err_msg=name)
+    feet = np.array([[blender[f][n][1] for n in blender[f] if "Foot" in n or "Toe" in n] for f in frames])
+    assert -0.02 < feet.min() < 0.15  # on the floor in Blender, not a rest offset under it

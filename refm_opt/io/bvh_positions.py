@@ -22,9 +22,11 @@ joint with position channels has a zero OFFSET the two agree.
    same; ``absolute`` is reported.
 2. The root has position channels and a non-zero OFFSET: for each
    convention, score = |lowest height any joint reaches| + |median hips
-   height - the OFFSET's height| (Y up, file units): a clip touches the
-   floor (y = 0) somewhere, and a character's hips spend the clip near
-   their rest height, which is the root OFFSET in both conventions. The
+   height - the OFFSET's height| (file units): a clip touches the floor
+   (height 0) somewhere, and a character's hips spend the clip near their
+   rest height, which is the root OFFSET in both conventions. Height is
+   measured along the root OFFSET's largest axis (Y in iClone's and most
+   files, Z in Blender's exports, which keep Blender's Z-up axes). The
    lower score wins; scores within 5% of the OFFSET's length of each other
    are a tie, and a tie reads ``absolute``. (The floor term is taken over
    the clip, not its first frames: clips that start on a box or a ladder
@@ -96,10 +98,12 @@ def channel_values(translations: np.ndarray, offsets: np.ndarray, convention: st
     return translations if convention == "absolute" else translations - offsets[None]
 
 
-def _lowest_and_root_height(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray) -> tuple[float, float]:
-    """The lowest height any joint reaches and the median root height over the frames given (Y up, file units)."""
+def _lowest_and_root_height(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray,
+                            up: np.ndarray) -> tuple[float, float]:
+    """The lowest height any joint reaches and the median root height over the frames given (along ``up`` (3,))."""
     pos, _ = forward_kinematics(skeleton, rotations, translations[:, 0], translations)
-    return float(pos[:, :, 1].min()), float(np.median(pos[:, 0, 1]))
+    height = pos @ up
+    return float(height.min()), float(np.median(height[:, 0]))
 
 
 def choose_convention(
@@ -125,17 +129,20 @@ def choose_convention(
     probe = np.unique(np.linspace(0, rotations.shape[0] - 1, _PROBE_FRAMES).round().astype(np.int64))
     rotations, values, n = rotations[probe], values[probe], probe.size
     if ambiguous[0]:
-        rest_height = float(offsets[0, 1])
+        axis = int(np.argmax(np.abs(offsets[0])))
+        up = np.eye(3)[axis] * np.sign(offsets[0, axis])
+        rest_height = float(offsets[0] @ up)
         scores = {}
         for conv in ("absolute", "relative"):
-            low, root = _lowest_and_root_height(skeleton, rotations, local_translations(offsets, values, has_channel, conv))
+            low, root = _lowest_and_root_height(skeleton, rotations, local_translations(offsets, values, has_channel, conv), up)
             scores[conv] = abs(low) + abs(root - rest_height)
         tie = abs(scores["absolute"] - scores["relative"]) <= _TIE_FRACTION * float(np.linalg.norm(offsets[0]))
         pick = "absolute" if tie or scores["absolute"] <= scores["relative"] else "relative"
         detail = ", ".join(f"{k} {v:.4g}" for k, v in scores.items())
         why = "a tie reads absolute" if tie else f"{pick} puts the feet nearer the floor and the hips nearer their rest height"
         return PositionChoice(pick, f"auto: root OFFSET is non-zero; over {n} frames the scores (|lowest joint height| "
-                                    f"+ |median hips height - rest hips height|, file units) are {detail}: {why}")
+                                    f"+ |median hips height - rest hips height|, file units, {'-' if up[axis] < 0 else '+'}{'XYZ'[axis]} up) "
+                                    f"are {detail}: {why}")
     med = np.median(values, axis=0)
     off = np.where(has_channel, offsets, 0.0)
     chan = np.where(has_channel, med, 0.0)

@@ -1,0 +1,42 @@
+"""Write the Blender fixtures of this folder with real Blender (run with the Python of a venv holding bpy 5.0.1).
+
+    python make_blender_fixtures.py CHARACTER_WITH_ANIMATION.glb OUT_DIR [REFM_WRITTEN.bvh]
+
+Imports the glTF (made by ``refm retarget`` from the embedded CMU clip onto the embedded MPFB2 CC0
+character) with Blender's glTF importer and exports it with Blender's BVH exporter (``io_anim_bvh``,
+default options) as ``walk30_blender_export.bvh``. Given a BVH written by refm, it also imports that file
+with Blender's BVH importer and writes the imported joint head positions per frame (metres, Y up, the
+glTF axes) to ``walk30_refm_in_blender.json``, which the tests compare with refm's own reading.
+"""
+
+import json
+import sys
+
+import bpy
+
+glb, out_dir = sys.argv[1], sys.argv[2]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.context.scene.render.fps = 60
+bpy.ops.import_scene.gltf(filepath=glb)
+arm = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+action = arm.animation_data.action
+start, end = (int(round(x)) for x in action.frame_range)
+bpy.context.view_layer.objects.active = arm
+bpy.ops.export_anim.bvh(filepath=f"{out_dir}/walk30_blender_export.bvh", frame_start=start, frame_end=end,
+                        root_transform_only=False)
+if len(sys.argv) > 3:
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.context.scene.render.fps = 60
+    bpy.ops.import_anim.bvh(filepath=sys.argv[3], axis_forward="-Z", axis_up="Y", update_scene_fps=True)
+    arm = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    frames = {}
+    start, end = (int(round(x)) for x in arm.animation_data.action.frame_range)
+    for f in range(start, end + 1):
+        bpy.context.scene.frame_set(f)
+        # Blender is Z up; the BVH was read with axis_up Y, so undo the importer's conversion: (x, y, z)_blender ->
+        # (x, z, -y) in the file's Y-up axes.
+        frames[f] = {b.name: [round(v, 6) for v in ((arm.matrix_world @ b.head)[0], (arm.matrix_world @ b.head)[2],
+                                                    -(arm.matrix_world @ b.head)[1])]
+                     for b in arm.pose.bones}
+    with open(f"{out_dir}/walk30_refm_in_blender.json", "w") as fh:
+        json.dump(frames, fh)
