@@ -25,7 +25,7 @@ from refm_opt import quaternion as quat
 from refm_opt.canonical import topology
 from refm_opt.characters.macro import MacroSliders, target_weights
 from refm_opt.errors import InputError
-from refm_opt.io.gltf_read import top_k_weights
+from refm_opt.io.skin_weights import top_k_weights
 from refm_opt.skeleton import Character, Skeleton
 
 DECIMETRE = 0.1

@@ -140,9 +140,9 @@ def choose_convention(
         pick = "absolute" if tie or scores["absolute"] <= scores["relative"] else "relative"
         detail = ", ".join(f"{k} {v:.4g}" for k, v in scores.items())
         why = "a tie reads absolute" if tie else f"{pick} puts the feet nearer the floor and the hips nearer their rest height"
+        up_name = ("-" if up[axis] < 0 else "+") + "XYZ"[axis]
         return PositionChoice(pick, f"auto: root OFFSET is non-zero; over {n} frames the scores (|lowest joint height| "
-                                    f"+ |median hips height - rest hips height|, file units, {'-' if up[axis] < 0 else '+'}{'XYZ'[axis]} up) "
-                                    f"are {detail}: {why}")
+                                    f"+ |median hips height - rest hips height|, file units, {up_name} up) are {detail}: {why}")
     med = np.median(values, axis=0)
     off = np.where(has_channel, offsets, 0.0)
     chan = np.where(has_channel, med, 0.0)

@@ -29,6 +29,7 @@ import pygltflib
 
 from refm_opt import quaternion as quat
 from refm_opt.errors import InputError
+from refm_opt.io.bind_pose import decompose_matrices, local_from_world
 from refm_opt.io.gltf_buffers import (
     BufferReader,
     decompose,
@@ -37,10 +38,10 @@ from refm_opt.io.gltf_buffers import (
     node_parents,
     node_world_matrices,
 )
+from refm_opt.io.skin_weights import mesh_skin
 from refm_opt.skeleton import Character, Motion, Skeleton
 
 log = logging.getLogger(__name__)
-MAX_INFLUENCES = 4
 UBYTE, USHORT, UINT, FLOAT = 5121, 5123, 5125, 5126
 
 
@@ -160,14 +161,7 @@ def _rig(doc: pygltflib.GLTF2, reader: BufferReader, skin_index: int) -> GltfRig
             bind_world[i] = world[n]
         else:
             bind_world[i] = bind_world[parents[i]] @ node_local_matrix(doc.nodes[n])
-    pos = np.empty((J, 3))
-    rot = np.empty((J, 4))
-    for i in range(J):
-        pos[i], rot[i], _ = decompose(bind_world[i])
-    offsets = pos.copy()
-    rest = rot.copy()
-    offsets[1:] = quat.rotate(quat.conjugate(rot[parents[1:]]), pos[1:] - pos[parents[1:]])
-    rest[1:] = quat.multiply(quat.conjugate(rot[parents[1:]]), rot[1:])
+    offsets, rest = local_from_world(parents, *decompose_matrices(bind_world))
     names = []
     used: set[str] = set()
     for n in order:
@@ -234,37 +228,6 @@ def _skin_attributes(prim: pygltflib.Primitive, reader: BufferReader, what: str)
     return np.concatenate(joint_sets, axis=1), np.concatenate(weight_sets, axis=1)
 
 
-def _check_weights(weights: np.ndarray, what: str, path: Path) -> None:
-    """Refuse negative skin weights (V, N), naming the first vertex (non-finite ones the accessor refuses)."""
-    bad = np.argwhere(weights < 0)
-    if bad.size:
-        v, k = (int(x) for x in bad[0])
-        raise InputError(f"{what}: vertex {v} has a negative skin weight {weights[v, k]:g} (slot {k})", path, f"vertex {v}")
-
-
-def top_k_weights(joints: np.ndarray, weights: np.ndarray, k: int = MAX_INFLUENCES) -> tuple[np.ndarray, np.ndarray]:
-    """Keep the ``k`` largest influences per vertex and renormalise.
-
-    Parameters
-    ----------
-    joints, weights : (V, N) int and float.
-
-    Returns
-    -------
-    (V, k) int, (V, k) float; rows whose weights sum to zero are all zero.
-    """
-    V, N = weights.shape
-    if N < k:
-        joints = np.concatenate((joints, np.zeros((V, k - N), np.int64)), axis=1)
-        weights = np.concatenate((weights, np.zeros((V, k - N))), axis=1)
-    order = np.argsort(-weights, axis=1, kind="stable")[:, :k]
-    j = np.take_along_axis(joints, order, axis=1)
-    w = np.clip(np.take_along_axis(weights, order, axis=1), 0.0, None)
-    s = w.sum(axis=1, keepdims=True)
-    w = np.divide(w, s, out=np.zeros_like(w), where=s > 0)
-    return j, w
-
-
 def read_gltf_character(path: str | Path) -> Character:
     """Read a skinned character from a ``.gltf``/``.glb`` file (see the module notes).
 
@@ -326,17 +289,11 @@ def read_gltf_character(path: str | Path) -> Character:
                                      path, f"vertex {v}")
                 jl = skin_map[jl]
                 skinned_any = True
-                _check_weights(wl, what, path)
             else:
                 pos = pos @ world[node_id][:3, :3].T + world[node_id][:3, 3]
                 jl = np.full((pos.shape[0], 1), node_joint, dtype=np.int64)
                 wl = np.ones((pos.shape[0], 1))
-            j4, w4 = top_k_weights(jl, wl)
-            unbound = w4.sum(axis=1) == 0
-            if unbound.any():
-                j4[unbound], w4[unbound] = [node_joint, 0, 0, 0], [1.0, 0, 0, 0]
-                log.warning("%s: %s: %d vertices have all-zero skin weights; bound to the mesh node's joint %r",
-                            path, what, int(unbound.sum()), skeleton.names[node_joint])
+            j4, w4 = mesh_skin(jl, wl, node_joint, skeleton.names[node_joint], what, path)
             verts.append(pos)
             faces.append(tris + base)
             sj_list.append(j4)

@@ -1,6 +1,7 @@
 """Write the Blender fixtures of this folder with real Blender (run with the Python of a venv holding bpy 5.0.1).
 
     python make_blender_fixtures.py CHARACTER_WITH_ANIMATION.glb OUT_DIR [REFM_WRITTEN.bvh]
+    python make_blender_fixtures.py --fbx WALK_60FPS.glb WALK_30FPS.glb OUT_DIR
 
 Imports the glTF (made by ``refm retarget`` from the embedded CMU clip onto the embedded MPFB2 CC0
 character) with Blender's glTF importer and exports it with Blender's BVH exporter (``io_anim_bvh``,
@@ -13,6 +14,45 @@ import json
 import sys
 
 import bpy
+
+
+def _scene_from_glb(glb: str, fps: int, decimate: float):
+    """A fresh scene holding the glTF at ``fps``, its meshes decimated to ``decimate`` of their faces."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.context.scene.render.fps = fps
+    bpy.ops.import_scene.gltf(filepath=glb)
+    for obj in bpy.context.scene.objects:
+        if obj.type == "MESH":
+            bpy.context.view_layer.objects.active = obj
+            mod = obj.modifiers.new("decimate", "DECIMATE")
+            mod.ratio = decimate
+            bpy.ops.object.modifier_move_to_index(modifier="decimate", index=0)
+            bpy.ops.object.modifier_apply(modifier="decimate")
+    arm = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    start, end = (int(round(x)) for x in arm.animation_data.action.frame_range)
+    bpy.context.scene.frame_start, bpy.context.scene.frame_end = start, end
+
+
+# name -> FBX export options; every file is baked without key simplification.
+FBX_VARIANTS = {
+    "walk60_m_yup.fbx": dict(apply_scale_options="FBX_SCALE_NONE", axis_up="Y", axis_forward="-Z", add_leaf_bones=False),
+    "walk60_cm_yup_leaf.fbx": dict(apply_scale_options="FBX_SCALE_UNITS", axis_up="Y", axis_forward="-Z", add_leaf_bones=True),
+    "walk60_m_zup.fbx": dict(apply_scale_options="FBX_SCALE_NONE", axis_up="Z", axis_forward="Y", add_leaf_bones=False),
+    "walk30_cm_zup_leaf.fbx": dict(apply_scale_options="FBX_SCALE_UNITS", axis_up="Z", axis_forward="Y", add_leaf_bones=True),
+}
+
+if sys.argv[1] == "--fbx":
+    glb60, glb30, out_dir = sys.argv[2:5]
+    for fps, glb in ((60, glb60), (30, glb30)):
+        _scene_from_glb(glb, fps, 0.1)
+        bpy.ops.export_scene.gltf(filepath=f"{out_dir}/walk{fps}_twin.glb", export_format="GLB", export_animations=True,
+                                  export_force_sampling=True, export_optimize_animation_size=False)
+        for name, options in FBX_VARIANTS.items():
+            if name.startswith(f"walk{fps}_"):
+                bpy.ops.export_scene.fbx(filepath=f"{out_dir}/{name}", object_types={"ARMATURE", "MESH"}, bake_anim=True,
+                                         bake_anim_simplify_factor=0.0, bake_anim_use_all_actions=False,
+                                         bake_anim_use_nla_strips=False, **options)
+    sys.exit(0)
 
 glb, out_dir = sys.argv[1], sys.argv[2]
 bpy.ops.wm.read_factory_settings(use_empty=True)
