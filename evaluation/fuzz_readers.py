@@ -8,7 +8,7 @@ outcome is ``read`` (accepted), ``refused`` (``InputError`` naming the file
 and a place) or a defect (any other exception, or a message without the
 file or place), which the run collects.
 
-    python -m evaluation.fuzz_readers [--mutants 20000] [--seed 0] [--readers bvh,gltf,fbx]
+    python -m evaluation.fuzz_readers [--mutants 20000] [--seed 0] [--readers bvh,gltf,fbx] [--fbx-seed FILE]
 
 prints a JSON line per reader (mutants, read, refused, defects, seconds)
 and a table; the test suite runs 2,000 mutants per reader.
@@ -31,7 +31,7 @@ from refm_opt.errors import InputError
 _NUMBER = re.compile(rb"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 _SUBSTITUTES = (b"0", b"-1", b"1e308", b"nan", b"3.5", b"99999999999", b"-0.0", b"x")
 _PLACES = ("line", "field", "byte", "vertex", "joint", "frame", "accessor", "node", "buffer", "animation", "mesh",
-           "skin", "channel", "--")
+           "skin", "channel", "record", "--")
 
 
 def _json_field_change(data: bytes, rng: np.random.Generator) -> bytes:
@@ -147,11 +147,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mutants", type=int, default=20000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--readers", default=",".join(READERS))
+    p.add_argument("--fbx-seed", default="tests/data/blender/fbx/chain.fbx",
+                   help="the FBX seed (default: the repository's Blender-written chain)")
     args = p.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        seeds = write_seed_files(Path(tmp))
+        fbx_seed = Path(args.fbx_seed) if Path(args.fbx_seed).is_file() else None
+        seeds = write_seed_files(Path(tmp), fbx_seed)
         for name in args.readers.split(","):
+            if name not in seeds:
+                print(f"{name}: no seed file (pass --fbx-seed FILE); skipped")
+                continue
             read, json_fields = READERS[name]
             r = fuzz_reader(name, read, seeds[name], Path(tmp), args.mutants, args.seed, json_fields, progress=True)
             rows.append(r)

@@ -1,7 +1,7 @@
 """Small, valid seed files for ``fuzz_readers``: a BVH clip and a skinned, animated glTF character.
 
 Both are built here from a three-joint chain (no data files needed), so the fuzz test runs in a clone
-without the shared data; the FBX seed is the smallest committed Blender fixture when present.
+without the shared data; the FBX seed is that chain written by Blender (a file the caller passes).
 """
 
 from __future__ import annotations
@@ -32,8 +32,10 @@ def _chain() -> tuple[Skeleton, Character, Motion]:
     return skeleton, character, motion
 
 
-def write_seed_files(folder: Path) -> dict[str, Path]:
-    """Write ``seed.bvh`` and ``seed.gltf`` (buffers embedded as data: URIs) into ``folder``; name -> path."""
+def write_seed_files(folder: Path, fbx_seed: Path | None = None) -> dict[str, Path]:
+    """Write ``seed.bvh``, ``seed.gltf`` (buffers embedded as data: URIs) and, given ``fbx_seed`` (the chain as
+    FBX, e.g. the repository's ``tests/data/blender/fbx/chain.fbx`` written by Blender), ``seed.fbx`` into
+    ``folder``; name -> path."""
     skeleton, character, motion = _chain()
     bvh = folder / "seed.bvh"
     bvh.write_text(bvh_text(skeleton, motion, units="cm"))
@@ -41,10 +43,14 @@ def write_seed_files(folder: Path) -> dict[str, Path]:
     doc.buffers[0].uri = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
     gltf = folder / "seed.gltf"
     gltf.write_text(json.dumps(json.loads(doc.to_json()), indent=1))
-    return {"bvh": bvh, "gltf": gltf}
+    seeds = {"bvh": bvh, "gltf": gltf}
+    if fbx_seed is not None:
+        seeds["fbx"] = folder / "seed.fbx"
+        seeds["fbx"].write_bytes(Path(fbx_seed).read_bytes())
+    return seeds
 
 
-def _read_gltf(path: Path) -> None:
+def _read_character_and_clip(path: Path) -> None:
     load_target(path)
     load_clip(path)
 
@@ -52,5 +58,6 @@ def _read_gltf(path: Path) -> None:
 # name -> (read function, whether JSON field changes apply)
 READERS = {
     "bvh": (lambda path: load_clip(path), False),
-    "gltf": (_read_gltf, True),
+    "gltf": (_read_character_and_clip, True),
+    "fbx": (_read_character_and_clip, False),
 }

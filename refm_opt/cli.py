@@ -41,7 +41,7 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
                    help="pose the source's T-pose reference is built from (default auto)")
     p.add_argument("--target-base", default="auto", choices=("auto", "rest", "first"),
                    help="pose the target's T-pose reference is built from (default auto)")
-    p.add_argument("--animation", default="0", help="glTF source: animation index or name")
+    p.add_argument("--animation", default="0", help="glTF or FBX source: animation (FBX: take) index or name")
     p.add_argument("--steps", type=int, default=SolverConfig.steps,
                    help=f"--refine direct: at most K solver steps (default {SolverConfig.steps})")
     p.add_argument("--mask", default=SolverConfig.mask, choices=MASKS,
@@ -92,7 +92,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     except InputError as exc:
         if path.suffix.lower() == ".bvh" or "no animation" not in exc.detail:
             raise
-    if path.suffix.lower() in (".glb", ".gltf"):
+    if path.suffix.lower() in (".glb", ".gltf", ".fbx"):
         try:
             target = load_target(path)
         except InputError:
@@ -171,6 +171,14 @@ def cmd_map(args: argparse.Namespace) -> int:
     atomic_write_text(args.output, mapping_toml(skeleton, mapping, path.name))
     print(f"wrote {args.output}: {len(mapping.mapped)}/65 canonical joints mapped ({mapping.scheme}), "
           f"{len(mapping.missing)} commented out")
+    return 0
+
+
+def cmd_setup_blender(args: argparse.Namespace) -> int:
+    from refm_opt.io.fbx_write import BPY_VERSION, setup_blender
+
+    python = setup_blender(Path(args.venv) if args.venv else None)
+    print(f"Blender {BPY_VERSION} (bpy) ready for FBX writing: {python}")
     return 0
 
 
@@ -266,9 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("retarget", help="retarget a clip onto a character")
-    p.add_argument("source", help="source clip: .bvh, .glb or .gltf")
-    p.add_argument("--target", required=True, help="target character .glb/.gltf (or .bvh skeleton)")
-    p.add_argument("-o", "--output", required=True, help="output .bvh or .glb")
+    p.add_argument("source", help="source clip: .bvh, .glb, .gltf or .fbx")
+    p.add_argument("--target", required=True, help="target character .glb/.gltf/.fbx (or .bvh skeleton)")
+    p.add_argument("-o", "--output", required=True, help="output .bvh, .glb or .fbx (FBX needs `refm setup-blender`)")
     p.add_argument("--report", metavar="FILE.json", help="write a JSON report")
     _add_retarget_options(p)
     p.set_defaults(func=cmd_retarget)
@@ -287,6 +295,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", metavar="FILE", help="start from this TOML mapping")
     p.add_argument("--units", default="auto", help="BVH length unit (as retarget --units)")
     p.set_defaults(func=cmd_map)
+
+    p = sub.add_parser("setup-blender", help="install Blender as a Python module into its own venv (for FBX output)")
+    p.add_argument("--venv", help="the venv folder (default $REFM_BLENDER_VENV or ~/.local/share/refm/blender-VERSION)")
+    p.set_defaults(func=cmd_setup_blender)
 
     p = sub.add_parser("demo", help="retarget the embedded CMU clip onto the embedded character")
     p.add_argument("-o", "--output", default="refm_demo", help="output folder (default ./refm_demo)")

@@ -20,6 +20,7 @@ from refm_opt.energy.config import EnergyConfig
 from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_write_all, atomic_write_bytes
 from refm_opt.io.bvh import bvh_text
+from refm_opt.io.fbx_write import fbx_bytes
 from refm_opt.io.gltf_write import glb_bytes
 from refm_opt.io.loaders import LoadedClip, LoadedTarget, load_clip, load_target
 from refm_opt.mapping.rig_mapping import map_rig
@@ -32,7 +33,7 @@ from refm_opt.skeleton import Motion, check_fps
 from refm_opt.solver import SolverConfig
 
 log = logging.getLogger(__name__)
-OUTPUT_SUFFIXES = (".bvh", ".glb")
+OUTPUT_SUFFIXES = (".bvh", ".glb", ".fbx")
 
 # name -> function(pair, canonical source motion) -> motion on the target skeleton
 INITIALISERS: dict[str, Callable[[RigPair, Motion], Motion]] = {
@@ -177,10 +178,10 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
 
 
 def motion_file_bytes(path: str | Path, result: RetargetResult) -> bytes:
-    """The content of the output file ``path``: BVH (target skeleton) or GLB (target character) by extension.
+    """The content of the output file ``path``: BVH (target skeleton), GLB or FBX (target character) by extension.
 
     A BVH target keeps its channel layout, unit and position convention; other BVH outputs are in metres,
-    absolute positions (see ``refm_opt.io.bvh``).
+    absolute positions (see ``refm_opt.io.bvh``). FBX goes through Blender (``refm_opt.io.fbx_write``).
     """
     path = Path(path)
     target = result.target
@@ -189,6 +190,8 @@ def motion_file_bytes(path: str | Path, result: RetargetResult) -> bytes:
         units = target.unit if target.bvh_channels is not None else "m"
         positions = "absolute" if target.bvh_positions is None else target.bvh_positions.convention
         return bvh_text(target.skeleton, result.motion, channels, units, positions).encode("utf-8")
+    if path.suffix.lower() == ".fbx":
+        return fbx_bytes(target.skeleton, target.character, result.motion)
     return glb_bytes(target.skeleton, target.character, result.motion)
 
 

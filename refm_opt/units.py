@@ -56,6 +56,14 @@ def unit_factor(units: str | float) -> float:
     return UNIT_TO_METRES[key]
 
 
+def unit_name(metres_per_unit: float) -> str:
+    """The name of a unit of ``metres_per_unit`` (within 1e-9 relative), else the factor as text."""
+    for name, factor in UNIT_TO_METRES.items():
+        if abs(metres_per_unit - factor) <= 1e-9 * factor:
+            return name
+    return f"{metres_per_unit:g}"
+
+
 def guess_unit(span: float) -> str:
     """The unit name that makes a skeleton of this ``span`` (file units) closest to 1.7 m tall."""
     if not span > 0:

@@ -8,12 +8,14 @@ from pathlib import Path
 from refm_opt.errors import InputError
 from refm_opt.io.bvh import read_bvh
 from refm_opt.io.bvh_positions import PositionChoice
+from refm_opt.io.fbx_read import read_fbx
 from refm_opt.io.input_file import check_input_file
 from refm_opt.io.gltf_read import read_gltf_character, read_gltf_motion, read_gltf_skeleton
 from refm_opt.skeleton import Character, Motion, Skeleton
+from refm_opt.units import unit_name
 
-MOTION_SUFFIXES = (".bvh", ".glb", ".gltf")
-TARGET_SUFFIXES = (".glb", ".gltf", ".bvh")
+MOTION_SUFFIXES = (".bvh", ".glb", ".gltf", ".fbx")
+TARGET_SUFFIXES = (".glb", ".gltf", ".fbx", ".bvh")
 
 
 @dataclass(frozen=True)
@@ -57,7 +59,7 @@ def load_clip(
     path: str | Path, units: str | float = "auto", animation: int | str = 0, fps: float | None = None,
     bvh_positions: str = "auto",
 ) -> LoadedClip:
-    """Read a source clip (``.bvh``, ``.glb``, ``.gltf``); every error names the file.
+    """Read a source clip (``.bvh``, ``.glb``, ``.gltf``, ``.fbx``); every error names the file.
 
     ``bvh_positions`` (``auto``, ``absolute``, ``relative``) applies to BVH files only.
     """
@@ -67,6 +69,11 @@ def load_clip(
         if suffix == ".bvh":
             clip = read_bvh(path, units, bvh_positions)
             return LoadedClip(path, clip.skeleton, clip.motion, clip.channels, clip.unit, clip.positions)
+        if suffix == ".fbx":
+            fbx = read_fbx(path, animation, fps, with_mesh=False)
+            if fbx.motion is None:
+                raise InputError("the file has no animation", path)
+            return LoadedClip(path, fbx.skeleton, fbx.motion, unit=unit_name(fbx.unit_m))
         rig, motion = read_gltf_motion(path, animation, fps)
         return LoadedClip(path, rig.skeleton, motion)
     except InputError as exc:
@@ -74,13 +81,16 @@ def load_clip(
 
 
 def load_target(path: str | Path, units: str | float = "auto", bvh_positions: str = "auto") -> LoadedTarget:
-    """Read a target: a skinned ``.glb``/``.gltf`` character, or a ``.bvh`` skeleton (no mesh)."""
+    """Read a target: a skinned ``.glb``/``.gltf``/``.fbx`` character, or a ``.bvh`` skeleton (no mesh)."""
     path = Path(path)
     suffix = _suffix(path, TARGET_SUFFIXES, "target")
     try:
         if suffix == ".bvh":
             clip = read_bvh(path, units, bvh_positions)
             return LoadedTarget(path, clip.skeleton, None, clip.motion, clip.channels, clip.unit, clip.positions)
+        if suffix == ".fbx":
+            fbx = read_fbx(path, animation=None)
+            return LoadedTarget(path, fbx.skeleton, fbx.character)
         try:
             character = read_gltf_character(path)
         except InputError as exc:

@@ -34,17 +34,17 @@ def _scene_from_glb(glb: str, fps: int, decimate: float):
 
 
 # name -> FBX export options; every file is baked without key simplification.
-FBX_VARIANTS = {
-    "walk60_m_yup.fbx": dict(apply_scale_options="FBX_SCALE_NONE", axis_up="Y", axis_forward="-Z", add_leaf_bones=False),
-    "walk60_cm_yup_leaf.fbx": dict(apply_scale_options="FBX_SCALE_UNITS", axis_up="Y", axis_forward="-Z", add_leaf_bones=True),
-    "walk60_m_zup.fbx": dict(apply_scale_options="FBX_SCALE_NONE", axis_up="Z", axis_forward="Y", add_leaf_bones=False),
-    "walk30_cm_zup_leaf.fbx": dict(apply_scale_options="FBX_SCALE_UNITS", axis_up="Z", axis_forward="Y", add_leaf_bones=True),
+FBX_VARIANTS = {  # Blender's FBX_SCALE_NONE declares centimetres (nodes scaled by 100), FBX_SCALE_UNITS metres
+    "walk60_cm_yup.fbx": dict(apply_scale_options="FBX_SCALE_NONE", axis_up="Y", axis_forward="-Z", add_leaf_bones=False),
+    "walk60_m_yup_leaf.fbx": dict(apply_scale_options="FBX_SCALE_UNITS", axis_up="Y", axis_forward="-Z", add_leaf_bones=True),
+    "walk60_cm_zup.fbx": dict(apply_scale_options="FBX_SCALE_NONE", axis_up="Z", axis_forward="Y", add_leaf_bones=False),
+    "walk30_m_zup_leaf.fbx": dict(apply_scale_options="FBX_SCALE_UNITS", axis_up="Z", axis_forward="Y", add_leaf_bones=True),
 }
 
 if sys.argv[1] == "--fbx":
     glb60, glb30, out_dir = sys.argv[2:5]
     for fps, glb in ((60, glb60), (30, glb30)):
-        _scene_from_glb(glb, fps, 0.1)
+        _scene_from_glb(glb, fps, 0.05)
         bpy.ops.export_scene.gltf(filepath=f"{out_dir}/walk{fps}_twin.glb", export_format="GLB", export_animations=True,
                                   export_force_sampling=True, export_optimize_animation_size=False)
         for name, options in FBX_VARIANTS.items():
