@@ -30,6 +30,7 @@ import torch
 from refm_opt.canonical import topology
 from refm_opt.kinematics import motion_world
 from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.resample import resampled_length
 from refm_opt.skeleton import Motion, Skeleton
 
 BODY_JOINTS = tuple(n for n, g in zip(topology().names, topology().groups) if g == "body")
@@ -134,19 +135,12 @@ def window_features(P: torch.Tensor, rest: torch.Tensor, fps: float) -> tuple[to
     return features, torch.cat([rest_rel, rest_len], dim=-1)
 
 
-def resampled_length(frames: int, fps: float, target_fps: float = ENCODER_FPS) -> int:
-    """Frames after ``resample_frames``: the same span at ``target_fps`` (unchanged under 2 frames or at that rate)."""
-    if frames < 2 or abs(fps - target_fps) < 1e-9:
-        return frames
-    return int(np.floor((frames - 1) * target_fps / fps + 1e-6)) + 1
-
-
 def resample_frames(P: torch.Tensor, fps: float, target_fps: float = ENCODER_FPS) -> torch.Tensor:
     """Linear resampling (differentiable) of positions (T, ...) from ``fps`` to ``target_fps`` over the same span."""
     T = P.shape[0]
     if T < 2 or abs(fps - target_fps) < 1e-9:
         return P
-    n = resampled_length(T, fps, target_fps)
+    n = resampled_length(T, fps, target_fps)  # refm_opt.resample's count, so both sides agree on the frames
     t = torch.arange(n, dtype=P.dtype) * (fps / target_fps)
     i0 = torch.clamp(t.floor().long(), max=T - 2)
     w = (t - i0.to(P.dtype)).reshape((n,) + (1,) * (P.dim() - 1))

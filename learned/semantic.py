@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.resample import resampled_length
 from refm_opt.skeleton import Motion, Skeleton
 
 from learned.checkpoint import load_encoder
@@ -30,7 +31,6 @@ from learned.features import (
     clip_windows,
     rest_body_positions,
     resample_frames,
-    resampled_length,
     torch_forward_positions,
     window_features,
     window_starts,
@@ -65,7 +65,7 @@ class SemanticModel:
 
     def num_windows(self, frames: int, fps: float) -> int:
         """How many windows a clip of ``frames`` at ``fps`` is tiled into."""
-        return len(window_starts(resampled_length(frames, fps), self.window_frames))
+        return len(window_starts(resampled_length(frames, fps, ENCODER_FPS), self.window_frames))
 
     def embed_positions(self, positions: torch.Tensor, rest: torch.Tensor, fps: float) -> torch.Tensor:
         """Window embeddings (W, D) of body positions (T, 22, 3) with rest positions (22, 3); differentiable."""

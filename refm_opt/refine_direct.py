@@ -35,12 +35,28 @@ ones in windows of that length overlapping by ``overlap_frames``, each solved
 from the initial motion and cross-faded linearly (normalised quaternion
 blend) in the overlaps, so memory stays bounded by one window. The heading
 is restored by the pipeline (refinement runs in the canonical frame).
+A bar shows windows done and the time left when there are ``PROGRESS_WINDOWS``
+or more. From ``PARALLEL_WINDOWS`` windows on, the windows are solved by
+``jobs`` worker processes (default one per core, started with ``spawn`` so
+that no torch or OpenMP state is forked), each with E_pen in process and
+one thread, instead of one solve with a forked E_pen worker: a single solve
+keeps the second core 40% idle. Results are the same either way.
+
+Frame rate: clips above ``solve_fps`` (60) are solved at that rate (the
+energy's own ``dt`` is 1/60 s) and the correction carried back: per edited
+joint, the rotation ``d = q_refined q_initial^-1`` at the solve rate is
+slerped to the clip's frames and applied, ``q = d q_initial``, so the
+clip's own high-frequency detail stays and the solver sees half the frames
+of a 120 fps clip. Joints the solve did not change stay bit-identical.
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import time
 import weakref
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
@@ -53,10 +69,13 @@ from refm_opt.energy.sphere_term import SpherePenetrationTerm
 from refm_opt.energy.term_worker import TermWorker, worker_for
 from refm_opt.errors import InputError
 from refm_opt.plugins import registry
+from refm_opt.resample import resample, slerp_frames
 from refm_opt.retarget.copy_init import RigPair
 from refm_opt.skeleton import Character, Motion
 from refm_opt.solver import MASKS, EnergyProblem, SolverConfig, solve
 
+PROGRESS_WINDOWS = 10  # show a progress bar from this many windows on
+PARALLEL_WINDOWS = 24  # solve windows in worker processes from this many windows on (worth their start-up)
 PEN_DEPTH_UNIT = 0.01 / 1.7  # E_pen unit: 1 cm of mean depth on a 1.7 m character (fraction of height)
 
 
@@ -72,6 +91,8 @@ class DirectConfig:
     pen_rate: float = 10.0  # frames per second at which E_pen samples the clip (stride = round(fps / pen_rate))
     window_frames: int = 240
     overlap_frames: int = 40
+    solve_fps: float = 60.0  # clips above this rate are solved at it and the correction carried back
+    jobs: int = 0  # worker processes for clips of PARALLEL_WINDOWS windows or more (0: one per core; 1: none)
 
 
 def smoothed_gradient(sigma_frames: float):
@@ -177,6 +198,99 @@ def _solve_window(pair: RigPair, motion: Motion, energy: EnergyConfig, config: D
     return solve(problem, direction_provider(motion, config), config.solver)
 
 
+def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, energy: EnergyConfig, config: DirectConfig,
+                   term, sem) -> tuple[np.ndarray, list, list[tuple[int, int]]]:
+    """Refined rotations (T, J, 4) of ``motion`` by overlapping windows, the solver results and the windows."""
+    T = motion.num_frames
+    windows = _windows(T, config.window_frames, config.overlap_frames)
+    rot = motion.rotations.copy()
+    acc = np.zeros(motion.rotations.shape) if len(windows) > 1 else None
+    weight = np.zeros(T)
+    results = []
+    bar = None
+    if len(windows) >= PROGRESS_WINDOWS:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(windows), desc="refine direct", unit="window", leave=False)
+    try:
+        for k, res in enumerate(_window_results(pair, motion, source, energy, config, term, sem, windows)):
+            a, b = windows[k]
+            results.append(res)
+            if bar is not None:
+                bar.update(1)
+            if acc is None:
+                continue
+            w = np.ones(b - a)
+            ramp = min(config.overlap_frames, b - a)
+            if a > 0:
+                w[:ramp] = np.linspace(0.0, 1.0, ramp + 2)[1:-1]
+            if b < T:
+                w[-ramp:] = np.minimum(w[-ramp:], np.linspace(1.0, 0.0, ramp + 2)[1:-1])
+            r = res.motion.rotations
+            # Align signs with the initial motion before blending (windows start from the same motion).
+            flip = np.sum(r * motion.rotations[a:b], axis=-1, keepdims=True) < 0
+            acc[a:b] += w[:, None, None] * np.where(flip, -r, r)
+            weight[a:b] += w
+    finally:
+        if bar is not None:
+            bar.close()
+    if acc is None:
+        return results[0].motion.rotations, results, windows
+    changed = np.zeros(motion.rotations.shape[1], bool)  # blend only the joints a window changed: the others stay
+    for (a, b), res in zip(windows, results):
+        changed |= np.any(res.motion.rotations != motion.rotations[a:b], axis=(0, 2))
+    rot[:, changed] = quat.normalize(acc[:, changed] / weight[:, None, None])
+    return rot, results, windows
+
+
+def _window_results(pair: RigPair, motion: Motion, source: Motion | None, energy: EnergyConfig, config: DirectConfig,
+                    term, sem, windows: list[tuple[int, int]]):
+    """The solver result of every window, in order: in this process, or by worker processes (module notes)."""
+    jobs = config.jobs or os.cpu_count() or 1
+    part = lambda m, a, b: None if m is None else m.frames(a, b)  # noqa: E731
+    if jobs <= 1 or len(windows) < PARALLEL_WINDOWS:
+        for a, b in windows:
+            yield _solve_window(pair, motion.frames(a, b), energy, config, term, sem, part(source, a, b))
+        return
+    bare = replace(pair, source=replace(pair.source, motion=None), target=replace(pair.target, motion=None))
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(min(jobs, len(windows)), mp_context=ctx, initializer=_worker_start,
+                             initargs=(bare, energy, config, sem is not None)) as pool:
+        futures = [pool.submit(_worker_solve, motion.frames(a, b), part(source, a, b)) for a, b in windows]
+        for f in futures:
+            yield f.result()
+
+
+_WORKER: dict = {}  # a worker process's rig pair, energy, config, E_pen term and semantic model
+
+
+def _worker_start(pair: RigPair, energy: EnergyConfig, config: DirectConfig, with_sem: bool) -> None:
+    os.environ["OMP_NUM_THREADS"] = "1"  # before torch loads with the semantic model: one core per worker
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+    config = replace(config, pen_worker=False)
+    term = penetration_term(pair, config.pen_formulation, config.pen_samples, worker=False) if energy.pen > 0 else None
+    sem = registry().semantic_model() if with_sem else None
+    _WORKER.update(pair=pair, energy=energy, config=config, term=term, sem=sem)
+
+
+def _worker_solve(part: Motion, source: Motion | None):
+    w = _WORKER
+    return _solve_window(w["pair"], part, w["energy"], w["config"], w["term"], w["sem"], source)
+
+
+def _carry_back(initial: Motion, low_initial: np.ndarray, low_refined: np.ndarray, low_fps: float) -> np.ndarray:
+    """Rotations (T, J, 4) of ``initial`` with the solve-rate correction ``low_refined low_initial^-1`` applied."""
+    rot = initial.rotations.copy()
+    changed = np.flatnonzero(np.any(low_refined != low_initial, axis=(0, 2)))
+    if changed.size:
+        delta = quat.multiply(low_refined[:, changed], quat.conjugate(low_initial[:, changed]))
+        delta = slerp_frames(quat.sign_continuity(delta, axis=0), low_fps, initial.fps, initial.num_frames)
+        rot[:, changed] = quat.normalize(quat.multiply(delta, initial.rotations[:, changed]))
+    return rot
+
+
 def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = None,
                   config: DirectConfig | None = None) -> tuple[Motion, dict]:
     """Refine ``motion`` (on the target skeleton) by the direct solver; returns it and the report's ``energy``.
@@ -185,7 +299,7 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     -------
     motion : Motion with the same frames, root and non-editable joints as the input.
     report : {"energy": {"history", "terms", "steps_accepted", "step_sizes", "stop_reason",
-              "timings_s", "weights", "windows", "sem", "pen"}}; with several windows the first
+              "timings_s", "weights", "windows", "solve_fps", "sem", "pen"}}; with several windows the first
               five are lists with one entry per window.
     """
     t0 = time.perf_counter()
@@ -193,35 +307,16 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     config = config or DirectConfig()
     term = penetration_term(pair, config.pen_formulation, config.pen_samples, config.pen_worker) if energy.pen > 0 else None
     sem, sem_note = semantic_model(pair, motion, energy)
-    T = motion.num_frames
-    windows = _windows(T, config.window_frames, config.overlap_frames)
-    rot = motion.rotations.copy()
-    acc = np.zeros(motion.rotations.shape)
-    weight = np.zeros(T)
-    results = []
-    for a, b in windows:
-        part = motion.frames(a, b)
-        source = pair.source.motion.frames(a, b) if sem is not None else None
-        res = _solve_window(pair, part, energy, config, term, sem, source)
-        results.append(res)
-        w = np.ones(b - a)
-        ramp = min(config.overlap_frames, b - a)
-        if a > 0:
-            w[:ramp] = np.linspace(0.0, 1.0, ramp + 2)[1:-1]
-        if b < T:
-            w[-ramp:] = np.minimum(w[-ramp:], np.linspace(1.0, 0.0, ramp + 2)[1:-1])
-        r = res.motion.rotations
-        # Align signs with the initial motion before blending (windows start from the same motion).
-        flip = np.sum(r * motion.rotations[a:b], axis=-1, keepdims=True) < 0
-        acc[a:b] += w[:, None, None] * np.where(flip, -r, r)
-        weight[a:b] += w
-    if len(windows) == 1:
-        rot = results[0].motion.rotations
-    else:  # blend only the joints a window changed: the others stay bit-identical
-        changed = np.zeros(motion.rotations.shape[1], bool)
-        for (a, b), res in zip(windows, results):
-            changed |= np.any(res.motion.rotations != motion.rotations[a:b], axis=(0, 2))
-        rot[:, changed] = quat.normalize(acc[:, changed] / weight[:, None, None])
+    source = pair.source.motion if sem is not None else None
+    if motion.fps > config.solve_fps + 1e-9:
+        low = resample(motion, config.solve_fps)
+        low_source = None if source is None else resample(source, config.solve_fps)
+        low_rot, results, windows = _solve_windows(pair, low, low_source, energy, config, term, sem)
+        rot = _carry_back(motion, low.rotations, low_rot, config.solve_fps)
+        solve_fps = config.solve_fps
+    else:
+        rot, results, windows = _solve_windows(pair, motion, source, energy, config, term, sem)
+        solve_fps = motion.fps
     out = Motion(rot, motion.root_translation, motion.fps, motion.joint_translations)
     per_window = [{"history": r.energy_history, "terms": {"initial": r.term_history[0], "final": r.term_history[-1]},
                    "steps_accepted": r.steps_accepted, "step_sizes": r.step_sizes, "stop_reason": r.stop_reason}
@@ -230,6 +325,7 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     report = per_window[0] if len(results) == 1 else {k: [w[k] for w in per_window] for k in per_window[0]}
     report.update({
         "windows": windows,
+        "solve_fps": solve_fps,
         "weights": asdict(energy),
         "sem": sem_note,
         "pen": config.pen_formulation if term is not None else "off: the target has no mesh",

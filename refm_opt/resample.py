@@ -8,23 +8,38 @@ from refm_opt import quaternion as quat
 from refm_opt.skeleton import Motion
 
 
+def resampled_length(num_frames: int, fps: float, new_fps: float) -> int:
+    """Frames of a ``num_frames`` clip at ``fps`` resampled to ``new_fps`` over the same duration."""
+    return int(np.floor((num_frames - 1) * new_fps / fps + 1e-6)) + 1
+
+
+def _neighbours(T: int, fps: float, new_fps: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Source frame pairs (n,), (n,) and blend factors (n,) for frames ``0..n-1`` at ``new_fps`` (clamped at the end)."""
+    src_t = np.arange(n) * fps / new_fps
+    k = np.clip(np.floor(src_t).astype(np.int64), 0, max(T - 2, 0))
+    u = np.clip(src_t - k, 0.0, 1.0) if T > 1 else np.zeros(n)
+    return k, np.minimum(k + 1, T - 1), u
+
+
+def slerp_frames(rotations: np.ndarray, fps: float, new_fps: float, num_frames: int) -> np.ndarray:
+    """Rotations (T, J, 4) at ``fps`` slerped to ``num_frames`` frames (num_frames, J, 4) at ``new_fps``."""
+    k, k1, u = _neighbours(rotations.shape[0], fps, new_fps, num_frames)
+    return quat.slerp(rotations[k], rotations[k1], np.broadcast_to(u[:, None], (num_frames, rotations.shape[1])))
+
+
 def resample(motion: Motion, fps: float) -> Motion:
     """``motion`` sampled at ``fps`` over the same duration (slerp for rotations, linear for translations).
 
-    Returns T' = floor((T - 1) * fps / motion.fps + 1e-6) + 1 frames; the
-    same motion when ``fps`` equals its rate.
+    Returns ``resampled_length(T, motion.fps, fps)`` frames; the same motion when ``fps`` equals its rate.
     """
     if not fps > 0:
         raise ValueError(f"fps must be positive, got {fps}")
     if abs(fps - motion.fps) < 1e-9:
         return motion
     T = motion.num_frames
-    n = int(np.floor((T - 1) * fps / motion.fps + 1e-6)) + 1
-    src_t = np.arange(n) * motion.fps / fps
-    k = np.clip(np.floor(src_t).astype(np.int64), 0, max(T - 2, 0))
-    u = np.clip(src_t - k, 0.0, 1.0) if T > 1 else np.zeros(n)
-    k1 = np.minimum(k + 1, T - 1)
-    rot = quat.slerp(motion.rotations[k], motion.rotations[k1], np.broadcast_to(u[:, None], (n, motion.num_joints)))
+    n = resampled_length(T, motion.fps, fps)
+    k, k1, u = _neighbours(T, motion.fps, fps, n)
+    rot = slerp_frames(motion.rotations, motion.fps, fps, n)
     lerp = lambda a: a[k] + u.reshape((-1,) + (1,) * (a.ndim - 1)) * (a[k1] - a[k])  # noqa: E731
     jt = None if motion.joint_translations is None else lerp(motion.joint_translations)
     return Motion(rot, lerp(motion.root_translation), fps, jt)
