@@ -182,7 +182,8 @@ def test_eval_gt_on_a_blender_style_ground_truth_gives_the_known_error(tmp_path,
 
 def test_choose_convention_rejects_unknown_request(demo_clip):
     with pytest.raises(ValueError, match="auto, absolute, relative"):
-        choose_convention(demo_clip.skeleton, demo_clip.motion.rotations, np.zeros((1, 1, 3)), np.zeros((1, 3), bool), "add")
+        choose_convention(demo_clip.skeleton, demo_clip.motion.rotations, np.zeros((1, 1, 3)), np.zeros(1, int),
+                          np.zeros((1, 3), bool), "add")
 
 
 def test_shared_iclone_clips_keep_their_reading(shared_data):

@@ -39,6 +39,7 @@ from refm_opt.io.atomic import atomic_open
 from refm_opt.io.bvh_positions import (
     POSITION_CONVENTIONS,
     PositionChoice,
+    all_translations,
     channel_values,
     choose_convention,
     local_translations,
@@ -231,11 +232,8 @@ def _parse_motion(lines: list[str], start: int, num_channels: int, path: str) ->
         raise InputError(f"the clip has {frames} frames (empty clip)", path, f"line {i - 1}")
     body = lines[i:]
     rows = [ln for ln in body if ln.strip()]
-    try:
-        data = np.array(" ".join(rows[:frames]).split(), dtype=float)
-    except ValueError:
-        data = None
-    if data is None or data.size != frames * num_channels or len(rows) < frames:
+    data = _frame_values(rows[:frames], num_channels) if len(rows) >= frames else None
+    if data is None:
         # Find the first bad line for the message.
         k = 0
         for n, ln in enumerate(body, start=i + 1):
@@ -260,12 +258,30 @@ def _parse_motion(lines: list[str], start: int, num_channels: int, path: str) ->
         extra_line = i + 1 + [n for n, ln in enumerate(body) if ln.strip()][frames]
         raise InputError(f"the header says {frames} frames but the file holds {len(rows)}; fix the 'Frames:' line",
                          path, f"line {extra_line}")
-    data = data.reshape(frames, num_channels)
     if not np.isfinite(data).all():
         t, c = np.argwhere(~np.isfinite(data))[0]
         line_no = i + 1 + [n for n, ln in enumerate(body) if ln.strip()][t]
         raise InputError(f"frame {t}, channel {c}: value {data[t, c]} is not finite", path, f"line {line_no}")
     return data, frame_time, frames
+
+
+_PARSE_ROWS = 2048  # frames parsed per chunk: memory stays bounded by the chunk's text, not the clip's
+
+
+def _frame_values(rows: list[str], num_channels: int) -> np.ndarray | None:
+    """(T, C) floats of the frame lines, parsed in chunks; None when a line is not ``C`` numbers (the caller
+    then finds it for the message)."""
+    data = np.empty((len(rows), num_channels))
+    for a in range(0, len(rows), _PARSE_ROWS):
+        chunk = rows[a:a + _PARSE_ROWS]
+        try:
+            values = np.array(" ".join(chunk).split(), dtype=float)
+        except ValueError:
+            return None
+        if values.size != len(chunk) * num_channels:
+            return None
+        data[a:a + len(chunk)] = values.reshape(len(chunk), num_channels)
+    return data
 
 
 def _is_float(tok: str) -> bool:
@@ -346,7 +362,9 @@ def read_bvh(path: str | Path, units: str | float = "auto", positions: str = "au
         unit_name = str(units)
 
     rotations = quat.identity((frames, J))
-    values = np.zeros((frames, J, 3))
+    positioned = [j for j, chans in enumerate(channels) if any(c.endswith("position") for c in chans)]
+    slot = {j: k for k, j in enumerate(positioned)}
+    values = np.zeros((frames, len(positioned), 3))  # position channels of the joints that have them
     has_channel = np.zeros((J, 3), bool)
     # Group joints by rotation-channel sequence so each group converts at once.
     groups: dict[str, tuple[list[int], list[list[int]]]] = {}
@@ -354,7 +372,7 @@ def read_bvh(path: str | Path, units: str | float = "auto", positions: str = "au
     for j, chans in enumerate(channels):
         for k, c in enumerate(chans):
             if c.endswith("position"):
-                values[:, j, "XYZ".index(c[0])] = data[:, col + k]
+                values[:, slot[j], "XYZ".index(c[0])] = data[:, col + k]
                 has_channel[j, "XYZ".index(c[0])] = True
         axes = "".join(c[0] for c in chans if c.endswith("rotation"))
         if axes:
@@ -367,10 +385,12 @@ def read_bvh(path: str | Path, units: str | float = "auto", positions: str = "au
 
     file_skeleton = Skeleton(tuple(names), np.array(parents), offsets, quat.identity((J,)), np.array(is_end))
     fps = _snap_fps(frame_time)
-    choice = choose_convention(file_skeleton, rotations, values, has_channel, positions)
-    translations = local_translations(offsets, values, has_channel, choice.convention)
-    joint_tr = translations * scale if has_channel[1:].any() else None
-    motion = Motion(rotations, translations[:, 0] * scale, fps, joint_tr)
+    joints = np.array(positioned, dtype=np.int64)
+    choice = choose_convention(file_skeleton, rotations, values, joints, has_channel, positions)
+    moved = local_translations(offsets, values, joints, has_channel, choice.convention)
+    root = moved[:, 0] if positioned[:1] == [0] else np.broadcast_to(offsets[0], (frames, 3))
+    joint_tr = all_translations(offsets, moved, joints) * scale if has_channel[1:].any() else None
+    motion = Motion(rotations, root * scale, fps, joint_tr)
     return BvhClip(file_skeleton.scaled(scale), motion, tuple(channels), unit_name, choice)
 
 

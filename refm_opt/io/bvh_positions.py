@@ -70,25 +70,34 @@ class PositionChoice:
         return {"convention": self.convention, "reason": self.reason}
 
 
-def local_translations(offsets: np.ndarray, values: np.ndarray, has_channel: np.ndarray, convention: str) -> np.ndarray:
-    """Local joint translations under ``convention``.
+def local_translations(offsets: np.ndarray, values: np.ndarray, joints: np.ndarray, has_channel: np.ndarray,
+                       convention: str) -> np.ndarray:
+    """Local translations of the joints with position channels under ``convention``.
 
     Parameters
     ----------
     offsets : (J, 3) float, the OFFSETs (file units).
-    values : (T, J, 3) float, position channel values (anything where there is no channel).
+    values : (T, P, 3) float, position channel values of the ``joints`` (P,) that have them (anything on an
+        axis without a channel).
     has_channel : (J, 3) bool, which axes of which joints have a position channel.
     convention : ``"absolute"`` (channel replaces the offset) or ``"relative"`` (channel adds to it).
 
     Returns
     -------
-    (T, J, 3) float, file units.
+    (T, P, 3) float, file units.
     """
     if convention not in ("absolute", "relative"):
         raise ValueError(f"position convention must be 'absolute' or 'relative', got {convention!r}")
-    base = np.broadcast_to(offsets, values.shape)
+    base = np.broadcast_to(offsets[joints], values.shape)
     moved = values if convention == "absolute" else base + values
-    return np.where(has_channel[None], moved, base)
+    return np.where(has_channel[joints][None], moved, base)
+
+
+def all_translations(offsets: np.ndarray, translations: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """(T, J, 3): the OFFSETs, with the ``joints``' (P,) ``translations`` (T, P, 3) in place."""
+    out = np.broadcast_to(offsets, (translations.shape[0],) + offsets.shape).copy()
+    out[:, joints] = translations
+    return out
 
 
 def channel_values(translations: np.ndarray, offsets: np.ndarray, convention: str) -> np.ndarray:
@@ -107,14 +116,15 @@ def _lowest_and_root_height(skeleton: Skeleton, rotations: np.ndarray, translati
 
 
 def choose_convention(
-    skeleton: Skeleton, rotations: np.ndarray, values: np.ndarray, has_channel: np.ndarray, requested: str = "auto",
+    skeleton: Skeleton, rotations: np.ndarray, values: np.ndarray, joints: np.ndarray, has_channel: np.ndarray,
+    requested: str = "auto",
 ) -> PositionChoice:
     """Pick the position convention of one file (see the module notes).
 
     Parameters
     ----------
     skeleton : the file's skeleton, offsets in file units.
-    rotations : (T, J, 4) float local rotations. values, has_channel : as ``local_translations``.
+    rotations : (T, J, 4) float local rotations. values, joints, has_channel : as ``local_translations``.
     requested : ``"auto"``, ``"absolute"`` or ``"relative"``.
     """
     if requested not in POSITION_CONVENTIONS:
@@ -128,13 +138,14 @@ def choose_convention(
         return PositionChoice("absolute", "no joint with position channels has a non-zero OFFSET: both conventions read the same")
     probe = np.unique(np.linspace(0, rotations.shape[0] - 1, _PROBE_FRAMES).round().astype(np.int64))
     rotations, values, n = rotations[probe], values[probe], probe.size
+    local = lambda conv: all_translations(offsets, local_translations(offsets, values, joints, has_channel, conv), joints)  # noqa: E731
     if ambiguous[0]:
         axis = int(np.argmax(np.abs(offsets[0])))
         up = np.eye(3)[axis] * np.sign(offsets[0, axis])
         rest_height = float(offsets[0] @ up)
         scores = {}
         for conv in ("absolute", "relative"):
-            low, root = _lowest_and_root_height(skeleton, rotations, local_translations(offsets, values, has_channel, conv), up)
+            low, root = _lowest_and_root_height(skeleton, rotations, local(conv), up)
             scores[conv] = abs(low) + abs(root - rest_height)
         tie = abs(scores["absolute"] - scores["relative"]) <= _TIE_FRACTION * float(np.linalg.norm(offsets[0]))
         pick = "absolute" if tie or scores["absolute"] <= scores["relative"] else "relative"
@@ -143,7 +154,7 @@ def choose_convention(
         up_name = ("-" if up[axis] < 0 else "+") + "XYZ"[axis]
         return PositionChoice(pick, f"auto: root OFFSET is non-zero; over {n} frames the scores (|lowest joint height| "
                                     f"+ |median hips height - rest hips height|, file units, {up_name} up) are {detail}: {why}")
-    med = np.median(values, axis=0)
+    med = all_translations(np.zeros_like(offsets), np.median(values, axis=0)[None], joints)[0]
     off = np.where(has_channel, offsets, 0.0)
     chan = np.where(has_channel, med, 0.0)
     to_offset = float(np.linalg.norm((chan - off)[ambiguous], axis=1).sum())
