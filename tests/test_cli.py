@@ -77,11 +77,13 @@ BAD_SOURCES = {
     "empty": lambda tmp, demo: _bad_bvh(tmp, "e.bvh", SMALL.replace("Frames: 3", "Frames: 0")),
     "unknown_joints": lambda tmp, demo: _bad_bvh(tmp, "u.bvh", SMALL),
     "zero_length_bone": _zero_length_leg,
-    "not_bvh": lambda tmp, demo: _bad_bvh(tmp, "x.fbx", "binary"),
+    "not_bvh": lambda tmp, demo: _bad_bvh(tmp, "x.obj", "binary"),
+    "not_fbx": lambda tmp, demo: _bad_bvh(tmp, "x.fbx", "binary"),
 }
 MESSAGES = {
     "truncated": "truncated", "nan": "not finite", "empty": "empty clip", "unknown_joints": "cannot map",
     "zero_length_bone": "zero-length bone", "not_bvh": "unsupported motion format",
+    "not_fbx": "line 1: not a readable FBX file: not an FBX file",
 }
 
 

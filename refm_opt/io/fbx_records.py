@@ -97,6 +97,8 @@ def locate_problem(data: bytes) -> tuple[str, str] | None:
         if data.startswith(b"Kaydara FBX Binary"):
             return "byte 0", "malformed binary FBX header"
         text = data.decode("utf-8", "replace")
+        if "FBXHeaderExtension" not in text[:65536] and not text.lstrip().startswith("; FBX"):
+            return "line 1", "not an FBX file (neither the binary magic nor an ASCII FBX header)"
         depth, lines = 0, text.splitlines()
         for n, line in enumerate(lines, start=1):
             if "\ufffd" in line or "\x00" in line:
