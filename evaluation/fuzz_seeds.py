@@ -14,6 +14,7 @@ import numpy as np
 
 from refm_opt import quaternion as quat
 from refm_opt.io.bvh import bvh_text
+from refm_opt.io.fbx_read import read_fbx
 from refm_opt.io.gltf_write import gltf_document
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.skeleton import Character, Motion, Skeleton
@@ -59,5 +60,5 @@ def _read_character_and_clip(path: Path) -> None:
 READERS = {
     "bvh": (lambda path: load_clip(path), False),
     "gltf": (_read_character_and_clip, True),
-    "fbx": (_read_character_and_clip, False),
+    "fbx": (lambda path: read_fbx(path), False),  # the character and its take in one read
 }

@@ -102,42 +102,40 @@ def test_gltf_buffer_in_a_subfolder_is_read(tmp_path):
     assert read_gltf(_gltf(tmp_path, move_out)).num_vertices == 5
 
 
-def test_negative_skin_weight_names_the_vertex(tmp_path):
-    from refm_opt.io.gltf_write import gltf_document
+def _glb_with_weights(tmp_path, name, edit):
+    """The fuzz seed's chain character as GLB, its WEIGHTS_0 rows (V, 4) changed by ``edit`` in place."""
     from evaluation.fuzz_seeds import _chain
+    from refm_opt.io.gltf_write import gltf_document
 
     skeleton, character, _ = _chain()
     doc, blob = gltf_document(skeleton, character)
-    weights = doc.accessors[doc.meshes[0].primitives[0].attributes.WEIGHTS_0]
-    view = doc.bufferViews[weights.bufferView]
+    view = doc.bufferViews[doc.accessors[doc.meshes[0].primitives[0].attributes.WEIGHTS_0].bufferView]
     data = bytearray(blob)
-    w = np.frombuffer(bytes(data[view.byteOffset: view.byteOffset + view.byteLength]), np.float32).reshape(-1, 4).copy()
-    w[2] = [1.2, -0.2, 0, 0]
-    w[4] = 0.0  # an all-zero row: bound to the mesh node's joint with a warning
-    data[view.byteOffset: view.byteOffset + view.byteLength] = w.tobytes()
+    span = slice(view.byteOffset, view.byteOffset + view.byteLength)
+    w = np.frombuffer(bytes(data[span]), np.float32).reshape(-1, 4).copy()
+    edit(w)
+    data[span] = w.tobytes()
     doc.set_binary_blob(bytes(data))
-    path = tmp_path / "neg.glb"
+    path = tmp_path / name
     path.write_bytes(b"".join(doc.save_to_bytes()))
+    return path
+
+
+def test_negative_skin_weight_names_the_vertex(tmp_path):
+    def edit(w):
+        w[2] = [1.2, -0.2, 0, 0]
+
+    path = _glb_with_weights(tmp_path, "neg.glb", edit)
     with pytest.raises(InputError, match="vertex 2 has a negative skin weight -0.2") as err:
         read_gltf(path)
     assert str(path) in str(err.value)
 
 
 def test_all_zero_weight_rows_are_bound_and_counted(tmp_path, caplog):
-    from refm_opt.io.gltf_write import gltf_document
-    from evaluation.fuzz_seeds import _chain
+    def edit(w):
+        w[[3, 4]] = 0.0
 
-    skeleton, character, _ = _chain()
-    doc, blob = gltf_document(skeleton, character)
-    weights = doc.accessors[doc.meshes[0].primitives[0].attributes.WEIGHTS_0]
-    view = doc.bufferViews[weights.bufferView]
-    data = bytearray(blob)
-    w = np.frombuffer(bytes(data[view.byteOffset: view.byteOffset + view.byteLength]), np.float32).reshape(-1, 4).copy()
-    w[[3, 4]] = 0.0
-    data[view.byteOffset: view.byteOffset + view.byteLength] = w.tobytes()
-    doc.set_binary_blob(bytes(data))
-    path = tmp_path / "zero.glb"
-    path.write_bytes(b"".join(doc.save_to_bytes()))
+    path = _glb_with_weights(tmp_path, "zero.glb", edit)
     with caplog.at_level("WARNING"):
         ch = read_gltf(path)
     assert "2 vertices have all-zero skin weights" in caplog.text

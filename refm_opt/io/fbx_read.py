@@ -27,9 +27,18 @@ Choices made here:
   transforms per frame are composed from the nodes' evaluated local ones and
   turned into local rotations on the bind-pose skeleton. Joints whose local
   translations move (beyond 1e-6 of the skeleton's size) keep them.
-- The scene lives only inside ``read_fbx``: everything is copied into NumPy
-  and the scene goes with the last reference to it when ``_extract``
-  returns. Rules for ufbx 0.0.5, each found by a crash of the interpreter:
+- Each load of a file happens in a fresh child process (forked where the
+  platform can; one for the meshes, one for the take): everything is copied
+  into NumPy there and sent back, and the child keeps its scene until it
+  ends with ``os._exit``, never releasing it; a load that crashes the child
+  is tried again by a fresh one (``CRASH_RETRIES`` times), because releasing ufbx
+  0.0.5's objects crashed the interpreter at random (about one read of a
+  skinned file in 200, at the release; neither disabling nor forcing the
+  cyclic collector helped), a second load in the same process crashed up
+  to one read in three (in later NumPy calls: a corrupted heap; 0 crashes in
+  300 reads with one file per process), and a crash must not take the
+  caller down: a file that crashes every try is an ``InputError`` naming it. Further rules for
+  ufbx 0.0.5, each found by a crash of the interpreter:
   read meshes and animation stacks from two loads of the file (evaluating
   the animation of a scene whose meshes were read crashed); never call
   ``Scene.free()`` while any object of the scene may still be
@@ -44,6 +53,9 @@ Choices made here:
 from __future__ import annotations
 
 import logging
+import multiprocessing
+import os
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,6 +66,7 @@ from refm_opt.errors import InputError
 from refm_opt.io.bind_pose import decompose_matrices, local_from_world
 from refm_opt.io.fbx_records import locate_problem
 from refm_opt.io.input_file import check_input_file, read_input_bytes
+from refm_opt.io.merged_mesh import MergedMesh, rigid_binding
 from refm_opt.io.skin_weights import mesh_skin
 from refm_opt.skeleton import Character, Motion, Skeleton, check_fps
 
@@ -119,7 +132,11 @@ def _load(path: Path):
 
 def _parents(nodes: list) -> dict[int, int]:
     """Node id -> parent node id (-1 for the scene root)."""
-    return {n.typed_id: (n.parent.typed_id if n.parent is not None else -1) for n in nodes}
+    out = {}
+    for node in nodes:
+        parent = node.parent  # one temporary per element property (module notes)
+        out[node.typed_id] = -1 if parent is None else parent.typed_id
+    return out
 
 
 def _joint_nodes(nodes: list, parent: dict[int, int], cluster_bones: set[int], path: Path) -> list[int]:
@@ -211,15 +228,72 @@ def read_fbx(path: str | Path, animation: int | str | None = 0, fps: float | Non
     InputError naming the file for unreadable files, a file without skeleton, an unknown animation, or bad weights.
     """
     path = check_input_file(path)
-    # Two loads: meshes and animation stacks read from one scene crashed ufbx 0.0.5 (see the module notes).
-    scene = _load(path)
-    info = _scene_info(scene)
-    skeleton, character, _, _ = _extract(scene, path, with_mesh=with_mesh)
-    del scene
+    # Meshes and the take come from two loads in two children: reading both from one process crashed (notes).
+    skeleton, character, info, _, _ = _in_child_process(path, _read_mesh, with_mesh)
     stack_names, motion = (), None
     if animation is not None:
-        _, _, stack_names, motion = _extract(_load(path), path, animation=animation, fps=fps)
+        _, _, _, stack_names, motion = _in_child_process(path, _read_take, animation, fps)
     return FbxFile(skeleton, character, motion, stack_names, *info)
+
+
+def _read_mesh(path: Path, with_mesh: bool, keep: list):
+    """(skeleton, character or None, scene info, (), None) of one load; the scene goes into ``keep``."""
+    keep.append(_load(path))
+    skeleton, character, _, _ = _extract(keep[-1], path, with_mesh=with_mesh)
+    return skeleton, character, _scene_info(keep[-1]), (), None
+
+
+def _read_take(path: Path, animation, fps, keep: list):
+    """(skeleton, None, None, animation names, motion or None) of one load; the scene goes into ``keep``."""
+    keep.append(_load(path))
+    skeleton, _, stack_names, motion = _extract(keep[-1], path, animation=animation, fps=fps)
+    return skeleton, None, None, stack_names, motion
+
+
+CRASH_RETRIES = 2  # a file whose reading crashed its child is read again by a fresh child this many times
+
+
+def _in_child_process(path: Path, read, *args):
+    """``read(path, *args, keep)`` in a fresh child process (forked where the platform can) that sends the arrays
+    back and ends without releasing a ufbx object; a file that crashes every child is an ``InputError`` naming it."""
+    import ufbx  # noqa: F401  imported here once, so that forked children start with it loaded
+
+    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    for attempt in range(CRASH_RETRIES + 1):
+        receive, send = ctx.Pipe(duplex=False)
+        child = ctx.Process(target=_child_main, args=(send, path, read, args), daemon=True)
+        child.start()
+        send.close()
+        try:
+            kind, payload = receive.recv()
+            break
+        except EOFError:
+            log.info("%s: the FBX reader child crashed (attempt %d)", path, attempt + 1)
+        finally:
+            receive.close()
+            child.join()
+    else:
+        problem = locate_problem(read_input_bytes(path))
+        raise InputError(f"the FBX reader (ufbx) crashed on this file {CRASH_RETRIES + 1} times "
+                         f"(exit status {child.exitcode})", path, "record structure intact" if problem is None else problem[0])
+    if kind == "input_error":
+        raise InputError(*payload)
+    if kind == "bug":
+        raise RuntimeError(f"FBX reader failed on {path}:\n{payload}")
+    return payload
+
+
+def _child_main(send, path: Path, read, args: tuple) -> None:
+    scenes: list = []  # never released: the process ends first
+    try:
+        result = ("ok", read(path, *args, scenes))
+    except InputError as exc:
+        result = ("input_error", (exc.detail, exc.path, exc.where))
+    except BaseException:  # a bug, not bad input: its traceback goes to the caller, which raises it
+        result = ("bug", traceback.format_exc())
+    send.send(result)
+    send.close()
+    os._exit(0)  # no teardown: releasing ufbx 0.0.5's objects is what crashed
 
 
 def _scene_info(scene) -> tuple[float, str, float]:
@@ -276,8 +350,7 @@ def _extract(scene, path: Path, with_mesh: bool = False, animation: int | str | 
 
 
 def _character(nodes: list, parent: dict[int, int], skeleton: Skeleton, index: dict[int, int], path: Path) -> Character | None:
-    verts, faces, sj, sw = [], [], [], []
-    base, skinned_any = 0, False
+    merged, skinned_any = MergedMesh(), False
     done: set[int] = set()
     for node in nodes:  # meshes through their nodes: Mesh.instances (a NodeList) crashed ufbx 0.0.5
         mesh = node.mesh
@@ -312,8 +385,8 @@ def _character(nodes: list, parent: dict[int, int], skeleton: Skeleton, index: d
             cl0 = skin_clusters[0]
             g2w = (_matrix(cl0.bind_to_world, path, f"{what} (bind pose)")  # geometry to world at bind time
                    @ _matrix(cl0.geometry_to_bone, path, f"{what} (bind pose)"))
-            joint_of = np.array([index.get(c.bone_node.typed_id, -1) if c.bone_node is not None else -1
-                                 for c in skin_clusters], dtype=np.int64)
+            bones = [c.bone_node for c in skin_clusters]  # one temporary per element property (module notes)
+            joint_of = np.array([-1 if b is None else index.get(b.typed_id, -1) for b in bones], dtype=np.int64)
             spans = np.array([(v.weight_begin, v.num_weights) for v in skin.vertices], dtype=np.int64).reshape(-1, 2)
             pairs = np.array([(w.cluster_index, w.weight) for w in skin.weights], dtype=float).reshape(-1, 2)
             if spans.shape[0] != pos.shape[0]:
@@ -332,18 +405,9 @@ def _character(nodes: list, parent: dict[int, int], skeleton: Skeleton, index: d
             skinned_any = True
         else:
             g2w = _matrix(node.geometry_to_world, path, f"node {node.name!r}")
-            jl = np.full((pos.shape[0], 1), node_joint, np.int64)
-            wl = np.ones((pos.shape[0], 1))
-        world = pos @ g2w[:3, :3].T + g2w[:3, 3]
-        j4, w4 = mesh_skin(jl, wl, node_joint, skeleton.names[node_joint], what, path)
-        verts.append(world)
-        faces.append(tris + base)
-        sj.append(j4)
-        sw.append(w4)
-        base += world.shape[0]
-    if not skinned_any:
-        return None
-    return Character(path.stem, skeleton, np.concatenate(verts), np.concatenate(faces), np.concatenate(sj), np.concatenate(sw))
+            jl, wl = rigid_binding(pos.shape[0], node_joint)
+        merged.add(pos @ g2w[:3, :3].T + g2w[:3, 3], tris, *mesh_skin(jl, wl, node_joint, skeleton.names[node_joint], what, path))
+    return merged.character(path.stem, skeleton) if skinned_any else None
 
 
 def _vertex_of(spans: np.ndarray, pairs: np.ndarray) -> int:

@@ -38,6 +38,7 @@ from refm_opt.io.gltf_buffers import (
     node_parents,
     node_world_matrices,
 )
+from refm_opt.io.merged_mesh import MergedMesh, rigid_binding
 from refm_opt.io.skin_weights import mesh_skin
 from refm_opt.skeleton import Character, Motion, Skeleton
 
@@ -245,8 +246,7 @@ def read_gltf_character(path: str | Path) -> Character:
     node_to_joint = {int(n): i for i, n in enumerate(rig.nodes)}
     parent = node_parents(doc, path)
     world = node_world_matrices(doc, parent)
-    verts, faces, sj_list, sw_list = [], [], [], []
-    base = 0
+    merged = MergedMesh()
     skinned_any = False
     for node_id, node in enumerate(doc.nodes):
         if node.mesh is None:
@@ -291,21 +291,11 @@ def read_gltf_character(path: str | Path) -> Character:
                 skinned_any = True
             else:
                 pos = pos @ world[node_id][:3, :3].T + world[node_id][:3, 3]
-                jl = np.full((pos.shape[0], 1), node_joint, dtype=np.int64)
-                wl = np.ones((pos.shape[0], 1))
-            j4, w4 = mesh_skin(jl, wl, node_joint, skeleton.names[node_joint], what, path)
-            verts.append(pos)
-            faces.append(tris + base)
-            sj_list.append(j4)
-            sw_list.append(w4)
-            base += pos.shape[0]
+                jl, wl = rigid_binding(pos.shape[0], node_joint)
+            merged.add(pos, tris, *mesh_skin(jl, wl, node_joint, skeleton.names[node_joint], what, path))
     if not skinned_any:
         raise InputError("the file has no skinned mesh (a character needs a skin)", path)
-    vertices = np.concatenate(verts)
-    skin_j = np.concatenate(sj_list)
-    skin_w = np.concatenate(sw_list)
-    name = path.stem
-    return Character(name, skeleton, vertices, np.concatenate(faces), skin_j, skin_w)
+    return merged.character(path.stem, skeleton)
 
 
 def read_gltf_skeleton(path: str | Path) -> GltfRig:
