@@ -46,6 +46,7 @@ from scipy.spatial import cKDTree
 from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, BodyRegions, body_regions
 from refm_opt.kinematics import motion_world
 from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.processes import fork_available
 from refm_opt.skeleton import Character, Motion
 from refm_opt.skinning import BlendSkinner, skin_with_normals, vertex_normals
 
@@ -225,7 +226,7 @@ class PenetrationMetric:
         T = positions.shape[0]
         nq, nq_s = self.num_query
         spans = np.array_split(np.arange(T), self.workers if T >= 8 * self.workers else 1)
-        if len(spans) > 1 and "fork" in multiprocessing.get_all_start_methods():
+        if len(spans) > 1 and fork_available():
             global _FORKED_METRIC
             _FORKED_METRIC = self
             ctx = multiprocessing.get_context("fork")

@@ -22,18 +22,13 @@ from __future__ import annotations
 
 import multiprocessing
 import signal
-import sys
 import time
 import weakref
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-
-def fork_available() -> bool:
-    """True where child processes can be forked safely: Linux (macOS offers fork, but forking a process that
-    has started system frameworks, as torch and BLAS do, can crash the child)."""
-    return sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+from refm_opt.processes import fork_available
 
 
 def _serve(term, conn) -> None:

@@ -16,44 +16,42 @@ Choices made here:
   not the nodes' default transforms; a joint no cluster binds takes its
   parent's bind pose times its own default local transform. Scale is removed
   from rotations (positions stay world, metres).
-- Meshes: every mesh instanced by a node is merged. Skinned meshes take
-  their vertices to world through their first cluster at bind time
+- Meshes: every mesh a node holds is merged. Skinned meshes take their
+  vertices to world through their first cluster at bind time
   (``bind_to_world @ geometry_to_bone``; the cluster's ``geometry_to_world``
-  read 0.18 m off on Blender's files); an unskinned mesh under a joint is bound rigidly to
-  it; others are skipped. Polygons are fanned into triangles. Weights follow
-  ``refm_opt.io.skin_weights``.
+  read 0.18 m off on Blender's files); an unskinned mesh under a joint is
+  bound rigidly to it; others are skipped. Polygons are fanned into
+  triangles. Weights follow ``refm_opt.io.skin_weights``.
 - Animations: one animation stack (``animation``: index or name), sampled at
   the file's frame rate (or ``fps``) from the stack's start to its end; world
   transforms per frame are composed from the nodes' evaluated local ones and
   turned into local rotations on the bind-pose skeleton. Joints whose local
   translations move (beyond 1e-6 of the skeleton's size) keep them.
-- Each load of a file happens in a fresh child process (forked where the
-  platform can; one for the meshes, one for the take): everything is copied
-  into NumPy there and sent back, and the child keeps its scene until it
-  ends with ``os._exit``, never releasing it; a load that crashes the child
-  is tried again by a fresh one (``CRASH_RETRIES`` times), because releasing ufbx
-  0.0.5's objects crashed the interpreter at random (about one read of a
-  skinned file in 200, at the release; neither disabling nor forcing the
-  cyclic collector helped), a second load in the same process crashed up
-  to one read in three (in later NumPy calls: a corrupted heap; 0 crashes in
-  300 reads with one file per process), and a crash must not take the
-  caller down: a file that crashes every try is an ``InputError`` naming it. Further rules for
-  ufbx 0.0.5, each found by a crash of the interpreter:
-  read meshes and animation stacks from two loads of the file (evaluating
-  the animation of a scene whose meshes were read crashed); never call
-  ``Scene.free()`` while any object of the scene may still be
-  released after it (its elements then crash on release); hold elements in
-  local names while reading their properties (two properties read through
-  two fresh temporaries of one element, ``stacks[0].time_begin`` then
-  ``stacks[0].time_end``, crashed); never read an element's ``NodeList``
-  (``Node.children``, ``Mesh.instances``): children come from the parent
-  links and meshes from their nodes instead.
+
+Living with ufbx 0.0.5's Python binding (each rule found by a crash of the
+interpreter; the C library itself is not at fault as far as seen):
+
+- Each load happens in a fresh child process (``refm_opt.processes``; one
+  load for the meshes, another for the take), which copies everything into
+  NumPy, sends it back and ends with ``os._exit`` without releasing its
+  scene. Releasing scenes crashed about one read of a skinned file in 200
+  (neither disabling nor forcing the cyclic collector helped); a second load
+  in one process crashed up to one read in three (a corrupted heap, seen in
+  later NumPy calls); evaluating the take of a scene whose meshes were read
+  crashed. One load per process: 0 crashes in 300 reads. A load that
+  crashes its child is tried by a fresh one ``CRASH_RETRIES`` times; a file
+  that crashes every try is an ``InputError`` naming it, and the caller
+  never goes down with it.
+- Elements are held in local names while their properties are read (two
+  properties read through two fresh temporaries of one element,
+  ``stacks[0].time_begin`` then ``stacks[0].time_end``, crashed), and no
+  element ``NodeList`` is read (``Node.children``, ``Mesh.instances``):
+  children come from the parent links, meshes from their nodes.
 """
 
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 import traceback
 from dataclasses import dataclass
@@ -68,6 +66,7 @@ from refm_opt.io.fbx_records import locate_problem
 from refm_opt.io.input_file import check_input_file, read_input_bytes
 from refm_opt.io.merged_mesh import MergedMesh, rigid_binding
 from refm_opt.io.skin_weights import mesh_skin
+from refm_opt.processes import worker_context
 from refm_opt.skeleton import Character, Motion, Skeleton, check_fps
 
 log = logging.getLogger(__name__)
@@ -258,7 +257,7 @@ def _in_child_process(path: Path, read, *args):
     back and ends without releasing a ufbx object; a file that crashes every child is an ``InputError`` naming it."""
     import ufbx  # noqa: F401  imported here once, so that forked children start with it loaded
 
-    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    ctx = worker_context()
     for attempt in range(CRASH_RETRIES + 1):
         receive, send = ctx.Pipe(duplex=False)
         child = ctx.Process(target=_child_main, args=(send, path, read, args), daemon=True)
