@@ -27,6 +27,8 @@ import torch
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Skeleton
 
+from learned.features import rig_inputs
+
 
 @contextmanager
 def _one_thread():
@@ -47,8 +49,6 @@ class EmbeddingCallback(ca.Callback):
     """See the module notes. ``sem`` is a ``learned.semantic.SemanticModel``."""
 
     def __init__(self, sem, skeleton: Skeleton, mapping: RigMapping, frames: int, fps: float):
-        from learned.semantic import rig_inputs
-
         ca.Callback.__init__(self)
         self.sem, self.skeleton, self.fps = sem, skeleton, float(fps)
         self.J, self.T = skeleton.num_joints, int(frames)

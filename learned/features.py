@@ -217,3 +217,8 @@ def _quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
     ], -1).reshape(q.shape[:-1] + (3, 3))
+
+
+def rig_inputs(skeleton: Skeleton, mapping: RigMapping) -> tuple[np.ndarray, torch.Tensor]:
+    """Body rig joints (22,) and their rest positions (22, 3) as float32 tensor."""
+    return body_rig_joints(skeleton, mapping), torch.as_tensor(rest_body_positions(skeleton, mapping), dtype=torch.float32)

@@ -27,7 +27,6 @@ from learned.encoder import SemanticEncoderNet
 from learned.features import (
     ENCODER_FPS,
     body_positions,
-    body_rig_joints,
     clip_windows,
     rest_body_positions,
     resample_frames,
@@ -103,6 +102,3 @@ def shipped_semantic_model() -> SemanticModel:
     return SemanticModel.from_checkpoint(shipped_encoder_path())
 
 
-def rig_inputs(skeleton: Skeleton, mapping: RigMapping) -> tuple[np.ndarray, torch.Tensor]:
-    """Body rig joints (22,) and their rest positions (22, 3) as float32 tensor."""
-    return body_rig_joints(skeleton, mapping), torch.as_tensor(rest_body_positions(skeleton, mapping), dtype=torch.float32)

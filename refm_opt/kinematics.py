@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from refm_opt import quaternion as quat
+from refm_opt.kinematic_chain import chain_forward
 from refm_opt.skeleton import Motion, Skeleton
 
 
@@ -31,20 +32,7 @@ def forward_kinematics(
     positions : (T, J, 3) float, metres
     world_rotations : (T, J, 4) float
     """
-    rotations = np.asarray(rotations, dtype=float)
-    T, J = rotations.shape[:2]
-    pos = np.empty((T, J, 3))
-    rot = np.empty((T, J, 4))
-    pos[:, 0] = root_translation
-    rot[:, 0] = rotations[:, 0]
-    parents = skeleton.parents
-    offsets = skeleton.offsets
-    for j in range(1, J):
-        p = parents[j]
-        off = offsets[j] if joint_translations is None else joint_translations[:, j]
-        pos[:, j] = pos[:, p] + quat.rotate(rot[:, p], off)
-        rot[:, j] = quat.multiply(rot[:, p], rotations[:, j])
-    return pos, rot
+    return chain_forward(skeleton.parents, skeleton.offsets, rotations, root_translation, joint_translations)
 
 
 def motion_world(skeleton: Skeleton, motion: Motion) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,7 @@ import numpy as np
 
 from refm_opt import quaternion as quat
 from refm_opt.errors import InputError
+from refm_opt.kinematic_chain import chain_forward
 
 MAX_FPS = 1000.0  # frames per second; above this a frame rate is taken for a malformed value
 
@@ -117,9 +118,7 @@ class Skeleton:
     @cached_property
     def rest_world(self) -> tuple[np.ndarray, np.ndarray]:
         """Rest-pose world positions (J, 3) and world rotations (J, 4)."""
-        from refm_opt.kinematics import forward_kinematics
-
-        pos, rot = forward_kinematics(self, self.rest_rotations[None], self.offsets[:1])
+        pos, rot = chain_forward(self.parents, self.offsets, self.rest_rotations[None], self.offsets[:1])
         return _frozen(pos[0]), _frozen(rot[0])
 
     def with_names(self, names: tuple[str, ...]) -> "Skeleton":

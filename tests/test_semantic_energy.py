@@ -33,7 +33,7 @@ def setup(demo_target):
 
 
 def _torch_e_sem(sem, sk, mapping, motion, target):
-    from learned.semantic import rig_inputs
+    from learned.features import rig_inputs
 
     joints, rest = rig_inputs(sk, mapping)
     q = torch.tensor(motion.rotations, dtype=torch.float32, requires_grad=True)
