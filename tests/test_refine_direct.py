@@ -1,10 +1,12 @@
 """``--refine direct``: the solver in the pipeline, windows for long clips, the report's ``energy``, the CLI flags."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from refm_opt import quaternion as quat
 from refm_opt.cli import main
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.errors import InputError
@@ -168,3 +170,40 @@ def test_cli_mask_choices(tmp_path, demo_paths, capsys):
     assert "--mask" in capsys.readouterr().err and not out.exists()
     with pytest.raises(InputError, match="mask"):
         direct_config(mask="arms")
+
+
+def test_windows_in_worker_processes_give_the_same_motion(copied, monkeypatch):
+    import refm_opt.refine_direct as rd
+
+    pair, motion = copied.pair, copied.motion
+    config = DirectConfig(window_frames=16, overlap_frames=4)  # 40 frames: 3 windows
+    here, _ = refine_direct(pair, motion, config=replace(config, jobs=1))
+    monkeypatch.setattr(rd, "PARALLEL_WINDOWS", 2)
+    pools = []
+
+    class CountedPool(rd.ProcessPoolExecutor):
+        def __init__(self, *args, **kwargs):
+            pools.append(args[0] if args else kwargs["max_workers"])
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(rd, "ProcessPoolExecutor", CountedPool)
+    pooled, report = refine_direct(pair, motion, config=replace(config, jobs=2))
+    assert pools == [2] and len(report["energy"]["windows"]) == 3
+    np.testing.assert_array_equal(pooled.rotations, here.rotations)
+
+
+def test_clips_above_the_solve_rate_carry_the_correction_back(copied):
+    from refm_opt.resample import resample
+
+    pair = copied.pair
+    fast = resample(copied.motion, 120.0)
+    out, report = refine_direct(pair, fast)
+    assert report["energy"]["solve_fps"] == 60.0
+    assert out.num_frames == fast.num_frames and out.fps == 120.0
+    _check_refined(pair, fast, out)
+    changed = np.any(out.rotations != fast.rotations, axis=(0, 2))
+    assert changed.any()
+    # The correction is what the 60 fps solve did: at the shared frames it matches that solve's motion.
+    low, _ = refine_direct(pair, resample(fast, 60.0))
+    angle = quat.angle_between(out.rotations[::2][: low.num_frames], low.rotations)
+    assert np.degrees(angle).max() < 0.5
