@@ -44,7 +44,7 @@ from refm_opt.io.bvh_positions import (
     choose_convention,
     local_translations,
 )
-from refm_opt.io.input_file import read_input_text
+from refm_opt.io.input_file import read_input_lines
 from refm_opt.skeleton import Motion, Skeleton, check_fps
 from refm_opt.units import guess_unit, skeleton_span, unit_factor
 
@@ -342,8 +342,7 @@ def read_bvh(path: str | Path, units: str | float = "auto", positions: str = "au
     path = Path(path)
     if positions not in POSITION_CONVENTIONS:
         raise InputError(f"BVH positions must be one of {', '.join(POSITION_CONVENTIONS)}, got {positions!r}", path)
-    text = read_input_text(path)
-    lines = text.splitlines()
+    lines = read_input_lines(path)
     spath = str(path)
     tokens = _Tokens(lines, spath)
     names, parents, offsets, channels, is_end = _parse_hierarchy(tokens)
@@ -381,7 +380,8 @@ def read_bvh(path: str | Path, units: str | float = "auto", positions: str = "au
             cols.append([col + k for k, c in enumerate(chans) if c.endswith("rotation")])
         col += len(chans)
     for axes, (joints, cols) in groups.items():
-        rotations[:, joints] = _rotation_from_channels(axes, data[:, np.array(cols)])
+        for a in range(0, frames, _PARSE_ROWS):  # by chunks of frames: the Euler conversion's temporaries stay small
+            rotations[a:a + _PARSE_ROWS, joints] = _rotation_from_channels(axes, data[a:a + _PARSE_ROWS, np.array(cols)])
 
     file_skeleton = Skeleton(tuple(names), np.array(parents), offsets, quat.identity((J,)), np.array(is_end))
     fps = _snap_fps(frame_time)
