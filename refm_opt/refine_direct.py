@@ -69,7 +69,7 @@ from refm_opt.energy.sphere_term import SpherePenetrationTerm
 from refm_opt.energy.term_worker import TermWorker, worker_for
 from refm_opt.errors import InputError
 from refm_opt.plugins import registry
-from refm_opt.resample import resample, slerp_frames
+from refm_opt.resample import resample, resampled_length, slerp_frames
 from refm_opt.retarget.copy_init import RigPair
 from refm_opt.skeleton import Character, Motion
 from refm_opt.solver import MASKS, EnergyProblem, SolverConfig, solve
@@ -246,19 +246,25 @@ def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, energy:
 def _window_results(pair: RigPair, motion: Motion, source: Motion | None, energy: EnergyConfig, config: DirectConfig,
                     term, sem, windows: list[tuple[int, int]]):
     """The solver result of every window, in order: in this process, or by worker processes (module notes)."""
-    jobs = config.jobs or os.cpu_count() or 1
     part = lambda m, a, b: None if m is None else m.frames(a, b)  # noqa: E731
-    if jobs <= 1 or len(windows) < PARALLEL_WINDOWS:
+    jobs = _worker_count(config, len(windows))
+    if jobs <= 1:
         for a, b in windows:
             yield _solve_window(pair, motion.frames(a, b), energy, config, term, sem, part(source, a, b))
         return
     bare = replace(pair, source=replace(pair.source, motion=None), target=replace(pair.target, motion=None))
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(min(jobs, len(windows)), mp_context=ctx, initializer=_worker_start,
+    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_start,
                              initargs=(bare, energy, config, sem is not None)) as pool:
         futures = [pool.submit(_worker_solve, motion.frames(a, b), part(source, a, b)) for a, b in windows]
         for f in futures:
             yield f.result()
+
+
+def _worker_count(config: DirectConfig, num_windows: int) -> int:
+    """Worker processes for ``num_windows`` windows: 1 (solve here) below ``PARALLEL_WINDOWS`` or with one job."""
+    jobs = config.jobs or os.cpu_count() or 1
+    return 1 if jobs <= 1 or num_windows < PARALLEL_WINDOWS else min(jobs, num_windows)
 
 
 _WORKER: dict = {}  # a worker process's rig pair, energy, config, E_pen term and semantic model
@@ -305,7 +311,12 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     t0 = time.perf_counter()
     energy = energy or EnergyConfig()
     config = config or DirectConfig()
-    term = penetration_term(pair, config.pen_formulation, config.pen_samples, config.pen_worker) if energy.pen > 0 else None
+    solve_frames = (resampled_length(motion.num_frames, motion.fps, config.solve_fps)
+                    if motion.fps > config.solve_fps + 1e-9 else motion.num_frames)
+    in_process = _worker_count(config, len(_windows(solve_frames, config.window_frames, config.overlap_frames))) == 1
+    with_pen = energy.pen > 0 and pair.target.character is not None
+    # Workers build their own E_pen term: the caller builds (and forks a worker for) one only to solve here.
+    term = penetration_term(pair, config.pen_formulation, config.pen_samples, config.pen_worker) if with_pen and in_process else None
     sem, sem_note = semantic_model(pair, motion, energy)
     source = pair.source.motion if sem is not None else None
     if motion.fps > config.solve_fps + 1e-9:
@@ -328,7 +339,7 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
         "solve_fps": solve_fps,
         "weights": asdict(energy),
         "sem": sem_note,
-        "pen": config.pen_formulation if term is not None else "off: the target has no mesh",
+        "pen": config.pen_formulation if with_pen else ("off: weight 0" if energy.pen <= 0 else "off: the target has no mesh"),
         "mask": config.solver.mask,
         "timings_s": {"total": time.perf_counter() - t0,
                       "energy_evaluations": sum(r.timings_s["energy_evaluations"] for r in results)},
