@@ -228,25 +228,18 @@ def read_fbx(path: str | Path, animation: int | str | None = 0, fps: float | Non
     """
     path = check_input_file(path)
     # Meshes and the take come from two loads in two children: reading both from one process crashed (notes).
-    skeleton, character, info, _, _ = _in_child_process(path, _read_mesh, with_mesh)
-    stack_names, motion = (), None
+    character, stack_names, motion = None, (), None
+    if with_mesh or animation is None:
+        skeleton, character, _, _, info = _in_child_process(path, _read_load, {"with_mesh": with_mesh})
     if animation is not None:
-        _, _, _, stack_names, motion = _in_child_process(path, _read_take, animation, fps)
+        skeleton, _, stack_names, motion, info = _in_child_process(path, _read_load, {"animation": animation, "fps": fps})
     return FbxFile(skeleton, character, motion, stack_names, *info)
 
 
-def _read_mesh(path: Path, with_mesh: bool, keep: list):
-    """(skeleton, character or None, scene info, (), None) of one load; the scene goes into ``keep``."""
+def _read_load(path: Path, what: dict, keep: list):
+    """``_extract``'s result for ``what`` and the scene info, from one load; the scene goes into ``keep``."""
     keep.append(_load(path))
-    skeleton, character, _, _ = _extract(keep[-1], path, with_mesh=with_mesh)
-    return skeleton, character, _scene_info(keep[-1]), (), None
-
-
-def _read_take(path: Path, animation, fps, keep: list):
-    """(skeleton, None, None, animation names, motion or None) of one load; the scene goes into ``keep``."""
-    keep.append(_load(path))
-    skeleton, _, stack_names, motion = _extract(keep[-1], path, animation=animation, fps=fps)
-    return skeleton, None, None, stack_names, motion
+    return (*_extract(keep[-1], path, **what), _scene_info(keep[-1]))
 
 
 CRASH_RETRIES = 2  # a file whose reading crashed its child is read again by a fresh child this many times
