@@ -19,7 +19,7 @@ from refm_opt.canonicaliser import canonicalise, decanonicalise
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_write_all, atomic_write_bytes
-from refm_opt.io.bvh import bvh_text
+from refm_opt.io.bvh import bvh_bytes
 from refm_opt.io.fbx_write import fbx_bytes
 from refm_opt.io.gltf_write import glb_bytes
 from refm_opt.io.loaders import LoadedClip, LoadedTarget, load_clip, load_target
@@ -149,6 +149,8 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
     t_prep = time.perf_counter()
     canon, yaw = canonicalise(source.skeleton, motion, source.mapping, pair.source_ref.forward_local)
     init_motion = INITIALISERS[options.init](pair, canon)
+    if not with_metrics:
+        del canon  # only the metrics read the canonical source again (memory on long clips)
     t_init = time.perf_counter()
     refined, refine_report = REFINERS[options.refine](pair, init_motion, options)
     t_refine = time.perf_counter()
@@ -177,27 +179,27 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
     return RetargetResult(out, pair, target, report)
 
 
-def motion_file_bytes(path: str | Path, result: RetargetResult) -> bytes:
-    """The content of the output file ``path``: BVH (target skeleton), GLB or FBX (target character) by extension.
+def motion_file_bytes(path: str | Path, target: LoadedTarget, motion: Motion) -> bytes:
+    """The content of the output file ``path`` for ``motion`` on ``target``: BVH (its skeleton), GLB or FBX
+    (its character) by extension.
 
     A BVH target keeps its channel layout, unit and position convention; other BVH outputs are in metres,
     absolute positions (see ``refm_opt.io.bvh``). FBX goes through Blender (``refm_opt.io.fbx_write``).
     """
     path = Path(path)
-    target = result.target
     if path.suffix.lower() == ".bvh":
         channels = target.bvh_channels
         units = target.unit if target.bvh_channels is not None else "m"
         positions = "absolute" if target.bvh_positions is None else target.bvh_positions.convention
-        return bvh_text(target.skeleton, result.motion, channels, units, positions).encode("utf-8")
+        return bvh_bytes(target.skeleton, motion, channels, units, positions)
     if path.suffix.lower() == ".fbx":
-        return fbx_bytes(target.skeleton, target.character, result.motion)
-    return glb_bytes(target.skeleton, target.character, result.motion)
+        return fbx_bytes(target.skeleton, target.character, motion)
+    return glb_bytes(target.skeleton, target.character, motion)
 
 
 def write_motion(path: str | Path, result: RetargetResult) -> None:
     """Write the retargeted motion atomically (see ``motion_file_bytes``)."""
-    atomic_write_bytes(path, motion_file_bytes(path, result))
+    atomic_write_bytes(path, motion_file_bytes(path, result.target, result.motion))
 
 
 def retarget_files(
@@ -212,8 +214,9 @@ def retarget_files(
     clip = load_clip(source, options.source_units, options.animation, bvh_positions=options.source_bvh_positions)
     tgt = load_target(target, options.target_units, options.target_bvh_positions)
     result = retarget(clip, tgt, options, with_metrics=report_path is not None)
-    files = {output: motion_file_bytes(output, result)}
-    report = dict(result.report)
+    motion, report = result.motion, dict(result.report)
+    del clip, result  # the source frames and the rig pair go before the output is formatted (long clips)
+    files = {output: motion_file_bytes(output, tgt, motion)}
     report["output"] = str(output)
     report["wall_time_s"] = time.perf_counter() - t0
     if report_path is not None:

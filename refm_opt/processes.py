@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import multiprocessing
+import os
 import sys
+import threading
+import time
 
 
 def fork_available() -> bool:
@@ -15,3 +18,19 @@ def fork_available() -> bool:
 def worker_context():
     """The multiprocessing context for short-lived workers: ``fork`` where ``fork_available``, else ``spawn``."""
     return multiprocessing.get_context("fork" if fork_available() else "spawn")
+
+
+def exit_with_parent(poll_s: float = 0.5) -> None:
+    """In a worker process: end it (exit status 1) as soon as its parent is gone.
+
+    A pool's workers outlive a parent that is killed without its clean-up (SIGTERM, SIGKILL, a crash) and
+    would go on solving queued work for nobody; a daemon thread here watches the parent id.
+    """
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="refm-exit-with-parent", daemon=True).start()

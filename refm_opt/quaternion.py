@@ -25,6 +25,8 @@ import warnings
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from refm_opt.chunks import frame_chunks
+
 EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 
 
@@ -239,12 +241,24 @@ def slerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def sign_continuity(q: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Flip signs along ``axis`` (time) so consecutive quaternions have ``<q[t], q[t-1]> >= 0``."""
+    """Flip signs along ``axis`` (time) so consecutive quaternions have ``<q[t], q[t-1]> >= 0``.
+
+    Works through the frames by chunks (``refm_opt.chunks``): one copy of ``q`` and small temporaries.
+    """
     q = np.moveaxis(np.array(q, dtype=float), axis, 0)
-    if q.shape[0] > 1:
-        dots = np.sum(q[1:] * q[:-1], axis=-1)
-        flips = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
-        q[1:] *= flips[..., None]
+    if q.shape[0] < 2:
+        return np.moveaxis(q, 0, axis)
+    previous = q[0].copy()  # the last frame before the chunk, as given (signs compare given quaternions)
+    running = np.ones(q.shape[1:-1])  # product of the flips so far
+    for a, b in frame_chunks(q.shape[0] - 1):
+        part = q[a + 1:b + 1]
+        dots = np.empty(part.shape[:-1])
+        dots[0] = np.sum(part[0] * previous, axis=-1)
+        dots[1:] = np.sum(part[1:] * part[:-1], axis=-1)
+        previous = part[-1].copy()
+        flips = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0) * running
+        running = flips[-1]
+        part *= flips[..., None]
     return np.moveaxis(q, 0, axis)
 
 

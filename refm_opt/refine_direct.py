@@ -69,6 +69,7 @@ from refm_opt.energy.sphere_term import SpherePenetrationTerm
 from refm_opt.energy.term_worker import TermWorker, worker_for
 from refm_opt.errors import InputError
 from refm_opt.plugins import registry
+from refm_opt.processes import exit_with_parent
 from refm_opt.resample import resample, resampled_length, slerp_frames
 from refm_opt.retarget.copy_init import RigPair
 from refm_opt.skeleton import Character, Motion
@@ -207,6 +208,7 @@ def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, energy:
     acc = np.zeros(motion.rotations.shape) if len(windows) > 1 else None
     weight = np.zeros(T)
     results = []
+    changed = np.zeros(motion.rotations.shape[1], bool)  # the joints a window changed: only they are blended
     bar = None
     if len(windows) >= PROGRESS_WINDOWS:
         from tqdm import tqdm
@@ -215,11 +217,13 @@ def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, energy:
     try:
         for k, res in enumerate(_window_results(pair, motion, source, energy, config, term, sem, windows)):
             a, b = windows[k]
-            results.append(res)
             if bar is not None:
                 bar.update(1)
             if acc is None:
+                results.append(res)
                 continue
+            results.append(replace(res, motion=None))  # its frames live on in the blend (memory on long clips)
+            changed |= np.any(res.motion.rotations != motion.rotations[a:b], axis=(0, 2))
             w = np.ones(b - a)
             ramp = min(config.overlap_frames, b - a)
             if a > 0:
@@ -236,9 +240,6 @@ def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, energy:
             bar.close()
     if acc is None:
         return results[0].motion.rotations, results, windows
-    changed = np.zeros(motion.rotations.shape[1], bool)  # blend only the joints a window changed: the others stay
-    for (a, b), res in zip(windows, results):
-        changed |= np.any(res.motion.rotations != motion.rotations[a:b], axis=(0, 2))
     rot[:, changed] = quat.normalize(acc[:, changed] / weight[:, None, None])
     return rot, results, windows
 
@@ -271,6 +272,7 @@ _WORKER: dict = {}  # a worker process's rig pair, energy, config, E_pen term an
 
 
 def _worker_start(pair: RigPair, energy: EnergyConfig, config: DirectConfig, with_sem: bool) -> None:
+    exit_with_parent()
     os.environ["OMP_NUM_THREADS"] = "1"  # before torch loads with the semantic model: one core per worker
     from threadpoolctl import threadpool_limits
 
@@ -311,20 +313,21 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     t0 = time.perf_counter()
     energy = energy or EnergyConfig()
     config = config or DirectConfig()
-    solve_frames = (resampled_length(motion.num_frames, motion.fps, config.solve_fps)
-                    if motion.fps > config.solve_fps + 1e-9 else motion.num_frames)
+    rate = config.solve_fps if motion.fps > config.solve_fps + 1e-9 else None
+    solve_frames = motion.num_frames if rate is None else resampled_length(motion.num_frames, motion.fps, rate)
     in_process = _worker_count(config, len(_windows(solve_frames, config.window_frames, config.overlap_frames))) == 1
     with_pen = energy.pen > 0 and pair.target.character is not None
     # Workers build their own E_pen term: the caller builds (and forks a worker for) one only to solve here.
     term = penetration_term(pair, config.pen_formulation, config.pen_samples, config.pen_worker) if with_pen and in_process else None
     sem, sem_note = semantic_model(pair, motion, energy)
     source = pair.source.motion if sem is not None else None
-    if motion.fps > config.solve_fps + 1e-9:
-        low = resample(motion, config.solve_fps)
-        low_source = None if source is None else resample(source, config.solve_fps)
+    if rate is not None:
+        low = resample(motion, rate)
+        low_source = None if source is None else resample(source, rate)
         low_rot, results, windows = _solve_windows(pair, low, low_source, energy, config, term, sem)
-        rot = _carry_back(motion, low.rotations, low_rot, config.solve_fps)
-        solve_fps = config.solve_fps
+        del low_source
+        rot = _carry_back(motion, low.rotations, low_rot, rate)
+        solve_fps = rate
     else:
         rot, results, windows = _solve_windows(pair, motion, source, energy, config, term, sem)
         solve_fps = motion.fps

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from refm_opt import quaternion as quat
+from refm_opt.chunks import frame_chunks
 from refm_opt.skeleton import Motion
 
 
@@ -24,7 +25,11 @@ def _neighbours(T: int, fps: float, new_fps: float, n: int) -> tuple[np.ndarray,
 def slerp_frames(rotations: np.ndarray, fps: float, new_fps: float, num_frames: int) -> np.ndarray:
     """Rotations (T, J, 4) at ``fps`` slerped to ``num_frames`` frames (num_frames, J, 4) at ``new_fps``."""
     k, k1, u = _neighbours(rotations.shape[0], fps, new_fps, num_frames)
-    return quat.slerp(rotations[k], rotations[k1], np.broadcast_to(u[:, None], (num_frames, rotations.shape[1])))
+    out = np.empty((num_frames,) + rotations.shape[1:])
+    for a, b in frame_chunks(num_frames):  # bounded temporaries on long clips (refm_opt.chunks)
+        out[a:b] = quat.slerp(rotations[k[a:b]], rotations[k1[a:b]],
+                              np.broadcast_to(u[a:b, None], (b - a, rotations.shape[1])))
+    return out
 
 
 def resample(motion: Motion, fps: float) -> Motion:

@@ -13,15 +13,40 @@ from functools import cached_property
 import numpy as np
 
 from refm_opt import quaternion as quat
+from refm_opt.chunks import frame_chunks
 from refm_opt.errors import InputError
 from refm_opt.kinematic_chain import chain_forward
 
 MAX_FPS = 1000.0  # frames per second; above this a frame rate is taken for a malformed value
 
 def _unit_rows(q: np.ndarray) -> np.ndarray:
-    """``q`` (..., 4) with rows renormalised only where they are not unit already (keeps bits intact)."""
-    off = np.abs(np.sum(q * q, axis=-1) - 1.0) > 1e-12
-    return np.where(off[..., None], quat.normalize(q), q) if off.any() else q
+    """``q`` (T, J, 4) with rows renormalised only where they are not unit already (keeps bits intact).
+
+    Raises InputError at the first frame holding a zero quaternion. By chunks of frames (``refm_opt.chunks``):
+    no (T, J, 4) temporary; ``q`` itself is copied only if a row changes.
+    """
+    out = q
+    for a, b in frame_chunks(q.shape[0]):
+        part = q[a:b]
+        norm2 = np.sum(part * part, axis=-1)
+        if np.any(norm2 < 1e-12):
+            t = a + int(np.argmax(np.any(norm2 < 1e-12, axis=-1)))
+            raise InputError("zero quaternion in rotations", where=f"frame {t}")
+        off = np.abs(norm2 - 1.0) > 1e-12
+        if off.any():
+            if out is q:
+                out = q.copy()
+            out[a:b] = np.where(off[..., None], quat.normalize(part), part)
+    return out
+
+
+def _first_non_finite(arr: np.ndarray) -> int | None:
+    """The first frame of ``arr`` (T, ...) holding a NaN or inf, or None (by chunks of frames)."""
+    for a, b in frame_chunks(arr.shape[0]):
+        bad = ~np.isfinite(arr[a:b].reshape(b - a, -1)).all(axis=-1)
+        if bad.any():
+            return a + int(np.argmax(bad))
+    return None
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -175,22 +200,20 @@ class Motion:
             raise InputError(f"root_translation must be ({T}, 3), got {tr.shape}")
         check_fps(self.fps)
         for arr, what in ((rot, "rotation"), (tr, "root translation")):
-            bad = ~np.isfinite(arr.reshape(T, -1)).all(axis=-1)
-            if bad.any():
-                raise InputError(f"{what} is not finite (NaN or inf)", where=f"frame {int(np.argmax(bad))}")
-        if np.any(np.linalg.norm(rot, axis=-1) < 1e-6):
-            t = int(np.argmax(np.any(np.linalg.norm(rot, axis=-1) < 1e-6, axis=-1)))
-            raise InputError("zero quaternion in rotations", where=f"frame {t}")
+            bad = _first_non_finite(arr)
+            if bad is not None:
+                raise InputError(f"{what} is not finite (NaN or inf)", where=f"frame {bad}")
+        rot = _unit_rows(rot)
         jt = self.joint_translations
         if jt is not None:
             jt = np.asarray(jt, dtype=float)
             if jt.shape != (T, rot.shape[1], 3):
                 raise InputError(f"joint_translations must be ({T}, {rot.shape[1]}, 3), got {jt.shape}")
-            bad = ~np.isfinite(jt.reshape(T, -1)).all(axis=-1)
-            if bad.any():
-                raise InputError("joint translation is not finite (NaN or inf)", where=f"frame {int(np.argmax(bad))}")
+            bad = _first_non_finite(jt)
+            if bad is not None:
+                raise InputError("joint translation is not finite (NaN or inf)", where=f"frame {bad}")
             jt = _frozen(jt)
-        object.__setattr__(self, "rotations", _frozen(_unit_rows(rot)))
+        object.__setattr__(self, "rotations", _frozen(rot))
         object.__setattr__(self, "root_translation", _frozen(tr))
         object.__setattr__(self, "fps", float(self.fps))
         object.__setattr__(self, "joint_translations", jt)

@@ -150,7 +150,7 @@ def test_a_bvh_target_keeps_its_own_convention(tmp_path, demo_paths):
 
     result = RetargetResult(a.motion, None, loaded, {})
     written = tmp_path / "written.bvh"
-    written.write_bytes(motion_file_bytes(written, result))
+    written.write_bytes(motion_file_bytes(written, result.target, result.motion))
     assert read_bvh(written, units="cm").positions.convention == "relative"
     assert main(["info", str(relative_target)]) == 0
 

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from refm_opt import quaternion as quat
+from refm_opt.chunks import frame_chunks
 from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_open
 from refm_opt.io.bvh_positions import (
@@ -265,15 +266,12 @@ def _parse_motion(lines: list[str], start: int, num_channels: int, path: str) ->
     return data, frame_time, frames
 
 
-_PARSE_ROWS = 2048  # frames parsed per chunk: memory stays bounded by the chunk's text, not the clip's
-
-
 def _frame_values(rows: list[str], num_channels: int) -> np.ndarray | None:
     """(T, C) floats of the frame lines, parsed in chunks; None when a line is not ``C`` numbers (the caller
     then finds it for the message)."""
     data = np.empty((len(rows), num_channels))
-    for a in range(0, len(rows), _PARSE_ROWS):
-        chunk = rows[a:a + _PARSE_ROWS]
+    for a, b in frame_chunks(len(rows)):  # memory stays bounded by one chunk's text, not the clip's
+        chunk = rows[a:b]
         try:
             values = np.array(" ".join(chunk).split(), dtype=float)
         except ValueError:
@@ -349,6 +347,7 @@ def read_bvh(path: str | Path, units: str | float = "auto", positions: str = "au
     J = len(names)
     num_channels = sum(len(c) for c in channels)
     data, frame_time, frames = _parse_motion(lines, tokens.motion_line - 1, num_channels, spath)
+    del lines, tokens  # the file's text (as large as the arrays below) is not needed any more
 
     if units == "auto":
         unit_name = guess_unit(skeleton_span(np.array(parents), offsets))
@@ -380,8 +379,8 @@ def read_bvh(path: str | Path, units: str | float = "auto", positions: str = "au
             cols.append([col + k for k, c in enumerate(chans) if c.endswith("rotation")])
         col += len(chans)
     for axes, (joints, cols) in groups.items():
-        for a in range(0, frames, _PARSE_ROWS):  # by chunks of frames: the Euler conversion's temporaries stay small
-            rotations[a:a + _PARSE_ROWS, joints] = _rotation_from_channels(axes, data[a:a + _PARSE_ROWS, np.array(cols)])
+        for a, b in frame_chunks(frames):  # the Euler conversion's temporaries stay small
+            rotations[a:b, joints] = _rotation_from_channels(axes, data[a:b, np.array(cols)])
 
     file_skeleton = Skeleton(tuple(names), np.array(parents), offsets, quat.identity((J,)), np.array(is_end))
     fps = _snap_fps(frame_time)
@@ -426,14 +425,14 @@ def _writable_channels(chans: tuple[str, ...], is_root: bool, needs_position: bo
     return tuple(pos) + tuple(rot)
 
 
-def bvh_text(
+def bvh_bytes(
     skeleton: Skeleton,
     motion: Motion,
     channels: tuple[tuple[str, ...], ...] | None = None,
     units: str | float = "m",
     positions: str = "absolute",
-) -> str:
-    """BVH file content for ``motion`` on ``skeleton``.
+) -> bytes:
+    """BVH file content (UTF-8) for ``motion`` on ``skeleton``.
 
     Parameters
     ----------
@@ -452,7 +451,9 @@ def bvh_text(
     offsets with identity rotations, and every channel holds the absolute
     local rotation, so world joint positions are preserved exactly.
     Numbers are written with nine significant digits (rotations in degrees,
-    unwrapped over time), the frame time with ten.
+    unwrapped over time), the frame time with ten. The frame lines are
+    formatted by chunks of frames (``refm_opt.chunks``), so a long clip holds
+    its values table and the text, not a copy of the text per stage.
     """
     motion.check_skeleton(skeleton)
     if channels is None:
@@ -460,6 +461,29 @@ def bvh_text(
     if len(channels) != skeleton.num_joints:
         raise ValueError(f"channel layout has {len(channels)} joints, skeleton has {skeleton.num_joints}")
     scale = 1.0 / unit_factor(units)
+    header, table = _hierarchy_and_values(skeleton, motion, channels, scale, positions)
+    parts = [header.encode("utf-8")]
+    for a, b in frame_chunks(table.shape[0]):
+        lines = io.BytesIO()
+        np.savetxt(lines, table[a:b], fmt="%.9g", delimiter=" ")
+        parts.append(lines.getvalue())
+    return b"".join(parts)
+
+
+def bvh_text(
+    skeleton: Skeleton,
+    motion: Motion,
+    channels: tuple[tuple[str, ...], ...] | None = None,
+    units: str | float = "m",
+    positions: str = "absolute",
+) -> str:
+    """``bvh_bytes`` as text."""
+    return bvh_bytes(skeleton, motion, channels, units, positions).decode("utf-8")
+
+
+def _hierarchy_and_values(skeleton: Skeleton, motion: Motion, channels: tuple[tuple[str, ...], ...], scale: float,
+                          positions: str) -> tuple[str, np.ndarray]:
+    """The HIERARCHY and MOTION header text and the frame values (T, C) in file units and degrees."""
     J, T = skeleton.num_joints, motion.num_frames
     local_tr = (
         motion.joint_translations.copy() if motion.joint_translations is not None
@@ -495,8 +519,7 @@ def bvh_text(
         stack.extend((child, depth + 1, False) for child in reversed(skeleton.children[j]))
     out.write(f"MOTION\nFrames: {T}\nFrame Time: {1.0 / motion.fps:.10g}\n")
     table = np.stack(columns, axis=1) if columns else np.zeros((T, 0))
-    np.savetxt(out, table, fmt="%.9g", delimiter=" ")
-    return out.getvalue()
+    return out.getvalue(), table
 
 
 def _fmt_vec(v: np.ndarray) -> str:
@@ -511,7 +534,7 @@ def write_bvh(
     units: str | float = "m",
     positions: str = "absolute",
 ) -> None:
-    """Write ``motion`` on ``skeleton`` to a BVH file atomically (see ``bvh_text``)."""
-    text = bvh_text(skeleton, motion, channels, units, positions)
-    with atomic_open(path, "w", encoding="utf-8") as fh:
-        fh.write(text)
+    """Write ``motion`` on ``skeleton`` to a BVH file atomically (see ``bvh_bytes``)."""
+    data = bvh_bytes(skeleton, motion, channels, units, positions)
+    with atomic_open(path, "wb") as fh:
+        fh.write(data)

@@ -27,6 +27,7 @@ import numpy as np
 
 from refm_opt import quaternion as quat
 from refm_opt.canonical import topology
+from refm_opt.chunks import frame_chunks
 from refm_opt.kinematics import forward_kinematics, local_from_world, motion_world
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.retarget.reference_pose import ReferencePose, choose_base_pose, direction_children, reference_pose
@@ -83,23 +84,21 @@ def foot_indices(mapping: RigMapping) -> list[int]:
     return [mapping.rig_index(n) for n in FOOT_JOINTS if mapping.rig_index(n) >= 0]
 
 
+CONTACT_PERCENTILE = 5.0  # the foot clearance: this percentile over frames of the lowest foot joint's height
+
+
 def contact_clearance(positions: np.ndarray, mapping: RigMapping) -> float:
-    """Height (m) of the lowest foot joint when in contact: 5th percentile over frames of (T, J, 3) ``positions``."""
+    """Height (m) of the lowest foot joint when in contact: ``CONTACT_PERCENTILE`` over frames of (T, J, 3) ``positions``."""
     lowest = positions[:, foot_indices(mapping), 1].min(axis=1)
-    return float(np.percentile(lowest, 5.0))
+    return float(np.percentile(lowest, CONTACT_PERCENTILE))
 
 
-def copy_rotations(pair: RigPair, motion: Motion) -> np.ndarray:
-    """Local rotations (T, J, 4) of the target skeleton that copy ``motion``'s world deltas (module notes)."""
+def _drivers(pair: RigPair) -> tuple[np.ndarray, dict[int, int]]:
+    """Per target joint, the source joint whose world delta drives it (-1: none), and the extra joints copied by name."""
     src, tgt = pair.source, pair.target
-    topo = topology()
-    _, s_rot = motion_world(src.skeleton, motion)
-    T = motion.num_frames
     tskel = tgt.skeleton
-    J = tskel.num_joints
-
-    driven = -np.ones(J, dtype=np.int64)  # target joint -> source joint whose world delta drives it
-    for c in range(len(topo)):
+    driven = -np.ones(tskel.num_joints, dtype=np.int64)
+    for c in range(len(topology())):
         js, jt = src.mapping.to_rig[c], tgt.mapping.to_rig[c]
         if js >= 0 and jt >= 0:
             driven[jt] = js
@@ -108,23 +107,54 @@ def copy_rotations(pair: RigPair, motion: Motion) -> np.ndarray:
     for name in tgt.mapping.extra:
         if name in src_extra and not tskel.is_end[tskel.index[name]]:
             by_name[tskel.index[name]] = src.skeleton.index[name]
+    return driven, by_name
 
+
+def _copy_world(pair: RigPair, local_source: np.ndarray, world_source: np.ndarray,
+                driven: np.ndarray, by_name: dict[int, int]) -> np.ndarray:
+    """Target world rotations (T, J, 4) from the source's local and world rotations (T, Js, 4) (module notes)."""
+    tskel = pair.target.skeleton
     s_ref_w, t_ref_w = pair.source_ref.world_rotations, pair.target_ref.world_rotations
     s_ref_l, t_ref_l = pair.source_ref.local_rotations, pair.target_ref.local_rotations
-    world = np.empty((T, J, 4))
-    for j in range(J):
+    T = local_source.shape[0]
+    world = np.empty((T, tskel.num_joints, 4))
+    for j in range(tskel.num_joints):
         js = driven[j]
         if js >= 0:
-            delta = quat.multiply(s_rot[:, js], quat.conjugate(s_ref_w[js]))
+            delta = quat.multiply(world_source[:, js], quat.conjugate(s_ref_w[js]))
             world[:, j] = quat.multiply(delta, t_ref_w[j])
             continue
         if j in by_name:
             k = by_name[j]
-            local = quat.multiply(quat.multiply(motion.rotations[:, k], quat.conjugate(s_ref_l[k])), t_ref_l[j])
+            local = quat.multiply(quat.multiply(local_source[:, k], quat.conjugate(s_ref_l[k])), t_ref_l[j])
         else:
             local = np.broadcast_to(t_ref_l[j], (T, 4))
         world[:, j] = local if j == 0 else quat.multiply(world[:, tskel.parents[j]], local)
-    return quat.sign_continuity(local_from_world(tskel, world), axis=0)
+    return world
+
+
+def _copy_frames(pair: RigPair, motion: Motion) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Target local rotations (T, J, 4) before sign continuity, source hips positions (T, 3) and lowest foot
+    joint heights (T,) in metres, computed by chunks of frames (``refm_opt.chunks``: bounded memory)."""
+    src, tgt = pair.source, pair.target
+    driven, by_name = _drivers(pair)
+    T = motion.num_frames
+    rotations = np.empty((T, tgt.skeleton.num_joints, 4))
+    hips = np.empty((T, 3))
+    lowest_foot = np.empty(T)
+    h, feet = src.mapping.rig_index("Hips"), foot_indices(src.mapping)
+    for a, b in frame_chunks(T):
+        part = motion.frames(a, b)
+        s_pos, s_rot = motion_world(src.skeleton, part)
+        rotations[a:b] = local_from_world(tgt.skeleton, _copy_world(pair, part.rotations, s_rot, driven, by_name))
+        hips[a:b] = s_pos[:, h]
+        lowest_foot[a:b] = s_pos[:, feet, 1].min(axis=1)
+    return rotations, hips, lowest_foot
+
+
+def copy_rotations(pair: RigPair, motion: Motion) -> np.ndarray:
+    """Local rotations (T, J, 4) of the target skeleton that copy ``motion``'s world deltas (module notes)."""
+    return quat.sign_continuity(_copy_frames(pair, motion)[0], axis=0)
 
 
 def target_clearance(pair: RigPair, joints: list[int], source_clearance: float, ratio: float) -> float:
@@ -150,12 +180,11 @@ def copy_retarget(pair: RigPair, motion: Motion | None = None) -> Motion:
     motion = src.motion if motion is None else motion
     if motion is None:
         raise ValueError("copy_retarget needs a source motion")
-    rotations = copy_rotations(pair, motion)
-    s_pos, _ = motion_world(src.skeleton, motion)
+    rotations, hips_s, lowest_foot = _copy_frames(pair, motion)
+    rotations = quat.sign_continuity(rotations, axis=0)
     ratio = pair.target_ref.hips_height / pair.source_ref.hips_height
-    c_s = contact_clearance(s_pos, src.mapping)
+    c_s = float(np.percentile(lowest_foot, CONTACT_PERCENTILE))
     c_t = target_clearance(pair, foot_indices(tgt.mapping), c_s, ratio)
-    hips_s = s_pos[:, src.mapping.rig_index("Hips")]
     hips_t = np.empty_like(hips_s)
     hips_t[:, [0, 2]] = ratio * hips_s[:, [0, 2]]
     hips_t[:, 1] = c_t + ratio * (hips_s[:, 1] - c_s)
@@ -168,6 +197,8 @@ def root_from_hips(skeleton: Skeleton, mapping: RigMapping, rotations: np.ndarra
     h = mapping.rig_index("Hips")
     if h == 0:
         return hips.copy()
-    zero = np.zeros((rotations.shape[0], 3))
-    pos, _ = forward_kinematics(skeleton, rotations, zero, None)
-    return hips - pos[:, h]
+    root = np.empty_like(hips)
+    for a, b in frame_chunks(rotations.shape[0]):  # bounded memory on long clips
+        pos, _ = forward_kinematics(skeleton, rotations[a:b], np.zeros((b - a, 3)), None)
+        root[a:b] = hips[a:b] - pos[:, h]
+    return root
