@@ -11,7 +11,7 @@
   in contact; a joint is in contact when its height above the rest floor is
   within ``CONTACT_MARGIN`` x height / 1.7 of its rest height above the floor
   at both ends of a frame step. Steps across a cut (the root jumping, e.g.
-  from a calibration pose to the take; ``refm_opt.retarget.cuts``) are not
+  from a calibration pose to the take; ``refm_opt.cuts``) are not
   motion and are left out.
 - **Floor penetration**: mean over frames of how far (m) the lowest skinned
   vertex is below the floor (the lowest rest vertex); 0 when never below.
@@ -27,13 +27,13 @@ from typing import Protocol
 
 import numpy as np
 
+from refm_opt.canonical import FOOT_JOINTS
 from refm_opt.kinematics import motion_world
 from refm_opt.mapping.rig_mapping import RigMapping
-from refm_opt.retarget.cuts import cut_steps, rest_leg_length
+from refm_opt.cuts import cut_steps, rest_leg_length
 from refm_opt.skeleton import Motion, Skeleton
 
 CONTACT_MARGIN = 0.02  # metres for a 1.7 m character
-FOOT_JOINTS = ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")
 _HEIGHT_CHAINS = (("HeadTop_End", "Head", "Neck", "Spine2", "Spine1", "Spine", "Hips"),
                   ("Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "LeftToe_End"))
 
@@ -86,7 +86,7 @@ def position_error(
 
 def foot_skating(skeleton: Skeleton, mapping: RigMapping, motion: Motion, floor: float = 0.0) -> float:
     """Mean horizontal speed (m/s) of foot joints while in contact (see module notes); 0 without contact."""
-    feet = [mapping.rig_index(n) for n in FOOT_JOINTS if mapping.rig_index(n) >= 0]
+    feet = mapping.rig_indices(FOOT_JOINTS)
     pos, _ = motion_world(skeleton, motion)
     if pos.shape[0] < 2:
         return 0.0

@@ -17,6 +17,7 @@ REQUIRED = ("Hips", "Head") + tuple(
     f"{s}{j}" for s in SIDES for j in ("UpLeg", "Leg", "Foot", "Arm", "ForeArm", "Hand")
 )
 # The editable joints of ``core22_limbs``: arm and leg chains.
+FOOT_JOINTS = ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")  # the joints that touch the floor
 LIMB_JOINTS = tuple(f"{s}{j}" for s in SIDES for j in ("Shoulder", "Arm", "ForeArm", "Hand", "UpLeg", "Leg", "Foot", "ToeBase"))
 
 

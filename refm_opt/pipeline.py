@@ -20,6 +20,7 @@ from refm_opt.energy.config import EnergyConfig
 from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_write_all, atomic_write_bytes
 from refm_opt.io.bvh import bvh_bytes
+from refm_opt.io.config_file import read_energy_config
 from refm_opt.io.fbx_write import fbx_bytes
 from refm_opt.io.gltf_write import glb_bytes
 from refm_opt.io.loaders import LoadedClip, LoadedTarget, load_clip, load_target
@@ -27,7 +28,8 @@ from refm_opt.mapping.rig_mapping import map_rig
 from refm_opt.plugins import ReportContext, registry
 from refm_opt.resample import parse_frame_range, resample
 from refm_opt.refine_direct import direct_config, refine_direct
-from refm_opt.retarget.copy_init import Rig, RigPair, copy_retarget, prepare_pair
+from refm_opt.retarget.copy_init import copy_retarget
+from refm_opt.rig import Rig, RigPair, prepare_pair
 from refm_opt.retarget.ik_init import ik_retarget
 from refm_opt.skeleton import Motion, check_fps
 from refm_opt.solver import SolverConfig
@@ -71,7 +73,7 @@ class RetargetOptions:
 
 
 def _energy_config(options: RetargetOptions) -> EnergyConfig:
-    return EnergyConfig() if options.energy_config is None else EnergyConfig.from_toml(options.energy_config)
+    return EnergyConfig() if options.energy_config is None else read_energy_config(options.energy_config)
 
 
 @dataclass(frozen=True)

@@ -12,9 +12,13 @@ import logging
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib.metadata import entry_points
-from typing import Callable, Protocol
+from typing import TYPE_CHECKING, Callable, Protocol
 
 import numpy as np
+
+if TYPE_CHECKING:  # for the annotations only: the rig types do not need the plugins
+    from refm_opt.rig import RigPair
+    from refm_opt.skeleton import Motion
 
 log = logging.getLogger(__name__)
 
@@ -23,10 +27,10 @@ log = logging.getLogger(__name__)
 class ReportContext:
     """What a report hook sees after a retargeting: the rig pair and the motions (target skeleton)."""
 
-    pair: object  # refm_opt.retarget.copy_init.RigPair
-    source_motion: object  # the (canonicalised) source Motion
-    init_motion: object
-    final_motion: object
+    pair: RigPair
+    source_motion: Motion  # the canonicalised source clip (source skeleton)
+    init_motion: Motion
+    final_motion: Motion
 
 
 class SemanticModel(Protocol):

@@ -71,7 +71,7 @@ from refm_opt.errors import InputError
 from refm_opt.plugins import registry
 from refm_opt.processes import exit_with_parent
 from refm_opt.resample import resample, resampled_length, slerp_frames
-from refm_opt.retarget.copy_init import RigPair
+from refm_opt.rig import RigPair
 from refm_opt.skeleton import Character, Motion
 from refm_opt.solver import MASKS, EnergyProblem, SolverConfig, solve
 

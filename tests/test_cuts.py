@@ -3,7 +3,7 @@
 import numpy as np
 
 from refm_opt.mapping.rig_mapping import map_rig
-from refm_opt.retarget.cuts import CUT_SPEED, cut_steps, rest_leg_length, segments
+from refm_opt.cuts import CUT_SPEED, cut_steps, rest_leg_length, segments
 
 
 def test_a_jump_is_a_cut_and_a_sprint_is_not(demo_target):

@@ -8,7 +8,7 @@ from refm_opt.canonical import SIDES
 from refm_opt.io.loaders import LoadedTarget, load_clip, load_target
 from refm_opt.kinematics import motion_world
 from refm_opt.pipeline import RetargetOptions, retarget
-from refm_opt.retarget.reference_pose import CANONICAL_DIRECTIONS
+from refm_opt.reference_pose import CANONICAL_DIRECTIONS
 from refm_opt.skeleton import Character, Motion, Skeleton
 
 LIMBS = [(s + a, s + b) for s in SIDES for a, b in (("Arm", "ForeArm"), ("ForeArm", "Hand"), ("UpLeg", "Leg"), ("Leg", "Foot"))]

@@ -6,7 +6,6 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 from refm_opt.errors import InputError
-from refm_opt.io.toml_file import read_toml
 
 
 @dataclass(frozen=True)
@@ -28,11 +27,9 @@ class EnergyConfig:
     eps: float = 1e-8
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "EnergyConfig":
-        """Read ``[energy]`` (or top-level keys) of a TOML file; unknown keys are errors naming the file."""
-        path = Path(path)
-        data = read_toml(path, "config")
-        data = data.get("energy", data)
+    def from_mapping(cls, data: dict, path: str | Path | None = None) -> "EnergyConfig":
+        """The config of ``data`` (key -> non-negative number; others default); unknown keys are errors
+        naming ``path`` (the file ``data`` came from, see ``refm_opt.io.config_file``) and the key."""
         known = {f.name for f in fields(cls)}
         for key, value in data.items():
             if key not in known:

@@ -68,6 +68,10 @@ class RigMapping:
         """Rig joint index of a canonical joint, ``-1`` if missing."""
         return int(self.to_rig[topology().index[canonical_name]])
 
+    def rig_indices(self, canonical_names) -> list[int]:
+        """Rig joint indices of those of ``canonical_names`` the rig has, in their order."""
+        return [j for j in (self.rig_index(n) for n in canonical_names) if j >= 0]
+
     def report(self) -> dict:
         """JSON-ready summary: ``scheme``, ``mapped`` (canonical -> rig), ``missing``, ``extra``."""
         return {"scheme": self.scheme, "mapped": self.mapped, "missing": self.missing, "extra": self.extra}

@@ -21,77 +21,15 @@ identity.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from refm_opt import quaternion as quat
 from refm_opt.canonical import topology
 from refm_opt.chunks import frame_chunks
-from refm_opt.kinematics import forward_kinematics, local_from_world, motion_world
-from refm_opt.mapping.rig_mapping import RigMapping
-from refm_opt.retarget.reference_pose import ReferencePose, choose_base_pose, direction_children, reference_pose
-from refm_opt.skeleton import Character, Motion, Skeleton
-
-FOOT_JOINTS = ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")
-
-
-@dataclass(frozen=True)
-class Rig:
-    """A skeleton with its mapping, and optionally a mesh and a motion (for its base pose).
-
-    Attributes
-    ----------
-    skeleton : Skeleton
-    mapping : RigMapping
-    character : Character or None (targets with a mesh)
-    motion : Motion or None (the source clip, or a target BVH's own frames)
-    path : str or None, the file it came from (for messages)
-    """
-
-    skeleton: Skeleton
-    mapping: RigMapping
-    character: Character | None = None
-    motion: Motion | None = None
-    path: str | None = None
-
-
-@dataclass(frozen=True)
-class RigPair:
-    """Source and target rigs with their reference poses for one retargeting."""
-
-    source: Rig
-    target: Rig
-    source_ref: ReferencePose
-    target_ref: ReferencePose
-
-
-def prepare_pair(source: Rig, target: Rig, source_base: str = "auto", target_base: str = "auto") -> RigPair:
-    """Reference poses of both rigs, with bone directions taken from joints both rigs have.
-
-    ``source_base`` and ``target_base`` choose each base pose (``"auto"``,
-    ``"rest"`` or ``"first"``; see ``choose_base_pose``).
-    """
-    dirs = direction_children(source.mapping, target.mapping)
-    refs = []
-    for rig, policy in ((source, source_base), (target, target_base)):
-        local, root, name = choose_base_pose(rig.skeleton, rig.mapping, rig.motion, policy)
-        refs.append(reference_pose(rig.skeleton, rig.mapping, dirs, local, root, name, rig.path))
-    return RigPair(source, target, refs[0], refs[1])
-
-
-def foot_indices(mapping: RigMapping) -> list[int]:
-    return [mapping.rig_index(n) for n in FOOT_JOINTS if mapping.rig_index(n) >= 0]
-
-
-CONTACT_PERCENTILE = 5.0  # the foot clearance: this percentile over frames of the lowest foot joint's height
-
-
-def contact_clearance(positions: np.ndarray, mapping: RigMapping) -> float:
-    """Height (m) of the lowest foot joint when in contact: ``CONTACT_PERCENTILE`` over frames of (T, J, 3) ``positions``."""
-    lowest = positions[:, foot_indices(mapping), 1].min(axis=1)
-    return float(np.percentile(lowest, CONTACT_PERCENTILE))
-
+from refm_opt.kinematics import local_from_world, motion_world
+from refm_opt.retarget.root_placement import CONTACT_PERCENTILE, foot_indices, root_from_hips, target_clearance
+from refm_opt.rig import RigPair
+from refm_opt.skeleton import Motion
 
 def _drivers(pair: RigPair) -> tuple[np.ndarray, dict[int, int]]:
     """Per target joint, the source joint whose world delta drives it (-1: none), and the extra joints copied by name."""
@@ -157,18 +95,6 @@ def copy_rotations(pair: RigPair, motion: Motion) -> np.ndarray:
     return quat.sign_continuity(_copy_frames(pair, motion)[0], axis=0)
 
 
-def target_clearance(pair: RigPair, joints: list[int], source_clearance: float, ratio: float) -> float:
-    """Height (m) above the floor of the lowest of the target's ``joints`` in its rest pose.
-
-    The floor is the lowest rest vertex; without a mesh, ``ratio`` x the source's clearance.
-    """
-    tgt = pair.target
-    if tgt.character is None:
-        return ratio * source_clearance
-    rest_pos = tgt.skeleton.rest_world[0]
-    return float(rest_pos[joints, 1].min() - tgt.character.vertices[:, 1].min())
-
-
 def copy_retarget(pair: RigPair, motion: Motion | None = None) -> Motion:
     """Retarget ``motion`` (default: the source rig's motion) onto the target skeleton by copying.
 
@@ -190,15 +116,3 @@ def copy_retarget(pair: RigPair, motion: Motion | None = None) -> Motion:
     hips_t[:, 1] = c_t + ratio * (hips_s[:, 1] - c_s)
     root_translation = root_from_hips(tgt.skeleton, tgt.mapping, rotations, hips_t)
     return Motion(rotations, root_translation, motion.fps)
-
-
-def root_from_hips(skeleton: Skeleton, mapping: RigMapping, rotations: np.ndarray, hips: np.ndarray) -> np.ndarray:
-    """Root translation (T, 3) that puts the mapped hips at ``hips`` (T, 3) given local ``rotations`` (T, J, 4)."""
-    h = mapping.rig_index("Hips")
-    if h == 0:
-        return hips.copy()
-    root = np.empty_like(hips)
-    for a, b in frame_chunks(rotations.shape[0]):  # bounded memory on long clips
-        pos, _ = forward_kinematics(skeleton, rotations[a:b], np.zeros((b - a, 3)), None)
-        root[a:b] = hips[a:b] - pos[:, h]
-    return root

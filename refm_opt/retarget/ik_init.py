@@ -60,16 +60,11 @@ from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
 from refm_opt import quaternion as quat
 from refm_opt.kinematics import forward_kinematics, local_from_world, motion_world
 from refm_opt.retarget.contacts import ContactConfig, clean_runs, detect_contacts, pin_offsets
-from refm_opt.retarget.cuts import CUT_SPEED, cut_steps, rest_leg_length
-from refm_opt.retarget.cuts import segments as cut_segments
-from refm_opt.retarget.copy_init import (
-    RigPair,
-    contact_clearance,
-    copy_rotations,
-    foot_indices,
-    root_from_hips,
-    target_clearance,
-)
+from refm_opt.cuts import CUT_SPEED, cut_steps, rest_leg_length
+from refm_opt.cuts import segments as cut_segments
+from refm_opt.retarget.copy_init import copy_rotations
+from refm_opt.retarget.root_placement import contact_clearance, foot_indices, root_from_hips, target_clearance
+from refm_opt.rig import RigPair
 from refm_opt.retarget.two_bone_ik import Chain, apply_chain_deltas, solve_two_bone
 from refm_opt.skeleton import Motion
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from refm_opt import quaternion as quat
-from refm_opt.canonical import FINGERS, SIDES, topology
+from refm_opt.canonical import FINGERS, FOOT_JOINTS, SIDES, topology
 from refm_opt.errors import InputError
 from refm_opt.kinematics import forward_kinematics, local_from_world
 from refm_opt.mapping.rig_mapping import RigMapping
@@ -263,7 +263,7 @@ def reference_pose(
     ref_pos, _ = forward_kinematics(skeleton, ref_local[None], base_root[None], None)
     ref_pos = ref_pos[0]
     g = mapping.rig_index
-    feet = [g(n) for n in ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase") if g(n) >= 0]
+    feet = mapping.rig_indices(FOOT_JOINTS)
     hips_height = float(ref_pos[g("Hips"), 1] - ref_pos[feet, 1].min())
     if hips_height <= 1e-6:
         raise InputError("the hips are not above the feet in the reference pose", source)

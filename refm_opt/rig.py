@@ -1,0 +1,56 @@
+"""Rig types: a skeleton with its mapping (and mesh, motion), and a source-target pair with reference poses.
+
+Every stage after reading works on these: initialisers (``refm_opt.retarget``), refiners, report hooks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.reference_pose import ReferencePose, choose_base_pose, direction_children, reference_pose
+from refm_opt.skeleton import Character, Motion, Skeleton
+
+
+@dataclass(frozen=True)
+class Rig:
+    """A skeleton with its mapping, and optionally a mesh and a motion (for its base pose).
+
+    Attributes
+    ----------
+    skeleton : Skeleton
+    mapping : RigMapping
+    character : Character or None (targets with a mesh)
+    motion : Motion or None (the source clip, or a target BVH's own frames)
+    path : str or None, the file it came from (for messages)
+    """
+
+    skeleton: Skeleton
+    mapping: RigMapping
+    character: Character | None = None
+    motion: Motion | None = None
+    path: str | None = None
+
+
+@dataclass(frozen=True)
+class RigPair:
+    """Source and target rigs with their reference poses for one retargeting."""
+
+    source: Rig
+    target: Rig
+    source_ref: ReferencePose
+    target_ref: ReferencePose
+
+
+def prepare_pair(source: Rig, target: Rig, source_base: str = "auto", target_base: str = "auto") -> RigPair:
+    """Reference poses of both rigs, with bone directions taken from joints both rigs have.
+
+    ``source_base`` and ``target_base`` choose each base pose (``"auto"``,
+    ``"rest"`` or ``"first"``; see ``choose_base_pose``).
+    """
+    dirs = direction_children(source.mapping, target.mapping)
+    refs = []
+    for rig, policy in ((source, source_base), (target, target_base)):
+        local, root, name = choose_base_pose(rig.skeleton, rig.mapping, rig.motion, policy)
+        refs.append(reference_pose(rig.skeleton, rig.mapping, dirs, local, root, name, rig.path))
+    return RigPair(source, target, refs[0], refs[1])
