@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
         for formulation, sem_switch in variants:
             energy = EnergyConfig() if sem_switch == "on" else replace(EnergyConfig(), sem=0.0)
             sem, _ = semantic_model(pair, result.motion, energy)
-            config = replace(base, pen_formulation=formulation, solver=replace(base.solver, mask=args.mask))
+            config = replace(base, pen_formulation=formulation, mask=args.mask)
             t = time.perf_counter()
             term = penetration_term(pair, formulation)
             term_build = time.perf_counter() - t

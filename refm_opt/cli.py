@@ -24,6 +24,7 @@ EXIT_BAD_INPUT = 2
 
 def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     from refm_opt.pipeline import INITIALISERS, REFINERS
+    from refm_opt.refine_direct import DirectConfig
     from refm_opt.solver import MASKS, SolverConfig
 
     p.add_argument("--init", default="copy", choices=sorted(INITIALISERS), help="initialisation (default copy)")
@@ -44,8 +45,8 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--animation", default="0", help="glTF or FBX source: animation (FBX: take) index or name")
     p.add_argument("--steps", type=int, default=SolverConfig.steps,
                    help=f"--refine direct: at most K solver steps (default {SolverConfig.steps})")
-    p.add_argument("--mask", default=SolverConfig.mask, choices=MASKS,
-                   help=f"--refine direct: the joints it may change (default {SolverConfig.mask}: arm and leg chains)")
+    p.add_argument("--mask", default=DirectConfig.mask, choices=MASKS,
+                   help=f"--refine direct: the joints it may change (default {DirectConfig.mask}: arm and leg chains)")
     p.add_argument("--config", dest="energy_config", metavar="FILE", help="--refine direct: TOML energy weights")
 
 

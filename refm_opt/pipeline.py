@@ -27,7 +27,7 @@ from refm_opt.io.loaders import LoadedClip, LoadedTarget, load_clip, load_target
 from refm_opt.mapping.rig_mapping import map_rig
 from refm_opt.plugins import ReportContext, registry
 from refm_opt.resample import parse_frame_range, resample
-from refm_opt.refine_direct import direct_config, refine_direct
+from refm_opt.refine_direct import DirectConfig, direct_config, refine_direct
 from refm_opt.retarget.copy_init import copy_retarget
 from refm_opt.rig import Rig, RigPair, prepare_pair
 from refm_opt.retarget.ik_init import ik_retarget
@@ -67,7 +67,7 @@ class RetargetOptions:
     source_bvh_positions: str = "auto"
     target_bvh_positions: str = "auto"
     steps: int = SolverConfig.steps
-    mask: str = SolverConfig.mask
+    mask: str = DirectConfig.mask
     energy_config: str | Path | None = None
     extra: dict = field(default_factory=dict)
 

@@ -58,6 +58,7 @@ import time
 import weakref
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -73,7 +74,7 @@ from refm_opt.processes import exit_with_parent
 from refm_opt.resample import resample, resampled_length, slerp_frames
 from refm_opt.rig import RigPair
 from refm_opt.skeleton import Character, Motion
-from refm_opt.solver import MASKS, EnergyProblem, SolverConfig, solve
+from refm_opt.solver import MASKS, EnergyProblem, SolverConfig, StepContext, solve
 
 PROGRESS_WINDOWS = 10  # show a progress bar from this many windows on
 PARALLEL_WINDOWS = 24  # solve windows in worker processes from this many windows on (worth their start-up)
@@ -82,9 +83,11 @@ PEN_DEPTH_UNIT = 0.01 / 1.7  # E_pen unit: 1 cm of mean depth on a 1.7 m charact
 
 @dataclass(frozen=True)
 class DirectConfig:
-    """Settings of the direct refinement besides the energy weights."""
+    """Settings of the direct refinement besides the energy weights (``mask``: the editable joints,
+    ``solver.MASKS``, checked here once)."""
 
     solver: SolverConfig = SolverConfig(normalise="max")
+    mask: str = "core22_limbs"
     pen_formulation: str = "vertices"  # "vertices" (the STaR vertex formulation) or "spheres" (sphere proxies)
     pen_samples: tuple[int, int] = (200, 2000)  # vertex formulation: query samples, reference pool
     pen_worker: bool = True  # evaluate E_pen in a forked child process, overlapping the CasADi energy (term_worker)
@@ -95,14 +98,25 @@ class DirectConfig:
     solve_fps: float = 60.0  # clips above this rate are solved at it and the correction carried back
     jobs: int = 0  # worker processes for clips of PARALLEL_WINDOWS windows or more (0: one per core; 1: none)
 
+    def __post_init__(self) -> None:
+        if self.mask not in MASKS:
+            raise InputError(f"unknown --mask {self.mask!r}; known: {', '.join(MASKS)}")
+        if self.solver.steps < 0:
+            raise InputError(f"--steps must be >= 0, got {self.solver.steps}")
 
-def smoothed_gradient(sigma_frames: float):
+
+@dataclass(frozen=True)
+class SmoothedGradient:
     """A direction provider: the negative gradient low-passed over frames (Gaussian, ``sigma_frames``)."""
-    def provider(problem: EnergyProblem, rotations: np.ndarray, gradient: np.ndarray) -> np.ndarray:
-        if sigma_frames <= 0 or gradient.shape[0] < 2:
+
+    sigma_frames: float
+    needs_gradient: ClassVar[bool] = True
+
+    def __call__(self, context: StepContext) -> np.ndarray:
+        gradient = context.gradient
+        if self.sigma_frames <= 0 or gradient.shape[0] < 2:
             return -gradient
-        return -gaussian_filter1d(gradient, sigma_frames, axis=0, mode="nearest")
-    return provider
+        return -gaussian_filter1d(gradient, self.sigma_frames, axis=0, mode="nearest")
 
 
 PEN_FORMULATIONS = ("vertices", "spheres")
@@ -185,13 +199,13 @@ def direct_problem(pair: RigPair, motion: Motion, energy: EnergyConfig, config: 
         semantic = sem.embedding_function(tgt.skeleton, tgt.mapping, motion.num_frames, motion.fps)
         sem_target = sem.embed(pair.source.skeleton, pair.source.mapping, source).T
     return EnergyProblem(tgt.skeleton, tgt.mapping, motion, (energy.init, energy.smo, energy.curv),
-                         config.solver.mask, energy.dt, energy.eps, term, pen_weight, stride, relative_curvature=True,
+                         config.mask, energy.dt, energy.eps, term, pen_weight, stride, relative_curvature=True,
                          semantic=semantic, sem_target=sem_target, sem_weight=energy.sem if sem is not None else 0.0)
 
 
 def direction_provider(motion: Motion, config: DirectConfig):
     """The smoothed-gradient provider of ``config`` at the clip's frame rate."""
-    return smoothed_gradient(config.temporal_sigma_s * motion.fps)
+    return SmoothedGradient(config.temporal_sigma_s * motion.fps)
 
 
 def _solve_window(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term, sem, source):
@@ -343,18 +357,14 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
         "weights": asdict(energy),
         "sem": sem_note,
         "pen": config.pen_formulation if with_pen else ("off: weight 0" if energy.pen <= 0 else "off: the target has no mesh"),
-        "mask": config.solver.mask,
+        "mask": config.mask,
         "timings_s": {"total": time.perf_counter() - t0,
                       "energy_evaluations": sum(r.timings_s["energy_evaluations"] for r in results)},
     })
     return out, {"energy": report}
 
 
-def direct_config(steps: int = SolverConfig.steps, mask: str = SolverConfig.mask) -> DirectConfig:
+def direct_config(steps: int = SolverConfig.steps, mask: str = DirectConfig.mask) -> DirectConfig:
     """The default ``DirectConfig`` with at most ``steps`` solver steps on the editable joints of ``mask`` (``solver.MASKS``)."""
-    if steps < 0:
-        raise InputError(f"--steps must be >= 0, got {steps}")
-    if mask not in MASKS:
-        raise InputError(f"unknown --mask {mask!r}; known: {', '.join(MASKS)}")
     base = DirectConfig()
-    return replace(base, solver=replace(base.solver, steps=steps, mask=mask))
+    return replace(base, solver=replace(base.solver, steps=steps), mask=mask)

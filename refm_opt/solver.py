@@ -1,7 +1,12 @@
 """Projected descent with an energy-monitored line search (the report's "direct optimisation").
 
 Up to K steps; each takes a direction from a *direction provider* (the
-projected negative energy gradient here, a learned field later), projects
+projected negative energy gradient here, a learned field later), given a
+``StepContext`` (step index, current rotations, the gradient if the
+provider declares ``needs_gradient``, the initial motion, the target rig,
+the editable mask and the window's source embeddings); a provider that
+needs no gradient makes the loop evaluate none (value-only evaluations
+throughout). The loop projects
 it on each quaternion's tangent space and onto the editable joints,
 normalises it over the clip, tries the step sizes A = {0, 0.02, 0.05, 0.1}
 and keeps the candidate of lowest energy; it stops when 0 wins. The
@@ -47,7 +52,6 @@ class SolverConfig:
 
     steps: int = 4
     step_sizes: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1)
-    mask: str = "core22_limbs"
     normalise: str = "rms"  # "rms": unit RMS over editable samples; "max": the largest quaternion change is 1
 
 
@@ -75,6 +79,7 @@ class EnergyProblem:
                  relative_curvature: bool = False, semantic=None, sem_target: np.ndarray | None = None,
                  sem_weight: float = 0.0):
         self.skeleton = skeleton
+        self.mapping = mapping
         self.initial = initial
         self.editable = editable_joints(skeleton, mapping, mask)
         self.curv_joints = tuple(int(j) for j in mapping.to_rig if j >= 0)
@@ -91,9 +96,11 @@ class EnergyProblem:
         if relative_curvature:
             self.weights[2] /= max(self.kappa0, 1e-9)
         self._extra = ()
+        self.sem_target = None  # (D, W) the source's window embeddings, when E_sem is on
         if self.semantic is not None:
             self.weights = np.append(self.weights, sem_weight)
-            self._extra = (np.asarray(sem_target, float),)
+            self.sem_target = np.asarray(sem_target, float)
+            self._extra = (self.sem_target,)
         self._R = initial.root_translation.T
         self.pen_term = pen_term if pen_weight > 0 else None
         self.pen_weight = pen_weight
@@ -150,15 +157,52 @@ class EnergyProblem:
         return out
 
 
+@dataclass(frozen=True)
+class StepContext:
+    """What a direction provider is given at one solver step (it holds no other state).
+
+    Attributes
+    ----------
+    step : 0-based step index (< ``SolverConfig.steps``).
+    rotations : (T, J, 4) current local rotations of the target rig.
+    gradient : (T, J, 4) dE/drotations there, or None when the provider does not need it.
+    initial : Motion, the initialisation ``m0`` of the window (fps, root path).
+    skeleton, mapping : the target rig.
+    mask : (J,) bool, the editable joints (the loop zeroes the direction elsewhere).
+    source_embeddings : (D, W) the source's window embeddings (E_sem's target), or None when E_sem is off.
+    """
+
+    step: int
+    rotations: np.ndarray
+    gradient: np.ndarray | None
+    initial: Motion
+    skeleton: Skeleton
+    mapping: RigMapping
+    mask: np.ndarray
+    source_embeddings: np.ndarray | None
+
+
 class DirectionProvider(Protocol):
-    """Gives a descent direction (T, J, 4) at the current rotations; the solver projects and normalises it."""
+    """Gives a descent direction (T, J, 4) for a ``StepContext``; the solver projects and normalises it.
 
-    def __call__(self, problem: EnergyProblem, rotations: np.ndarray, gradient: np.ndarray) -> np.ndarray: ...
+    ``needs_gradient``: whether the context must carry the gradient (False: the loop evaluates none).
+    """
+
+    needs_gradient: bool
+
+    def __call__(self, context: StepContext) -> np.ndarray: ...
 
 
-def gradient_direction(problem: EnergyProblem, rotations: np.ndarray, gradient: np.ndarray) -> np.ndarray:
+class GradientDirection:
     """The reference provider: the negative energy gradient."""
-    return -gradient
+
+    needs_gradient = True
+
+    def __call__(self, context: StepContext) -> np.ndarray:
+        return -context.gradient
+
+
+gradient_direction = GradientDirection()
 
 
 @dataclass(frozen=True)
@@ -181,14 +225,16 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
           config: SolverConfig = SolverConfig()) -> SolveResult:
     """Refine ``problem.initial`` by projected descent with line search (see module notes)."""
     t0 = time.perf_counter()
+    with_gradient = bool(provider.needs_gradient)
     rot = problem.project(problem.rot0)
-    energy, terms, grad = problem.evaluate(rot)
+    energy, terms, grad = problem.evaluate(rot, need_gradient=with_gradient)
     energies, term_hist, accepted = [energy], [terms], []
     reason = "max_steps"
     n_evals = 1
     line_search = 0.0
     for step in range(config.steps):
-        d = provider(problem, rot, grad)
+        d = provider(StepContext(step, rot, grad, problem.initial, problem.skeleton, problem.mapping, problem.mask,
+                                 problem.sem_target))
         d = quat.tangent_project(d, rot)
         d[:, ~problem.mask] = 0.0
         norms = np.sqrt(np.sum(d[:, problem.mask] ** 2, axis=-1))
@@ -212,7 +258,7 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
             reason = "no_improvement"
             break
         energy, terms, rot, a = best
-        if step + 1 < config.steps:  # the last step's gradient would go unused
+        if with_gradient and step + 1 < config.steps:  # the last step's gradient would go unused
             _, _, grad = problem.evaluate(rot)
             n_evals += 1
         energies.append(energy)

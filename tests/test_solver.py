@@ -6,7 +6,7 @@ import pytest
 from refm_opt import quaternion as quat
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.skeleton import Motion
-from refm_opt.solver import EnergyProblem, SolverConfig, editable_joints, solve
+from refm_opt.solver import EnergyProblem, SolverConfig, editable_joints, gradient_direction, solve
 
 
 @pytest.fixture(scope="module")
@@ -54,13 +54,50 @@ def test_custom_direction_provider_runs_through_the_same_loop(noisy):
     problem = EnergyProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1))
     calls = []
 
-    def provider(prob, rot, grad):
-        calls.append(1)
-        return -2.0 * grad  # any positive multiple: the solver normalises
+    class Doubled:
+        needs_gradient = True
 
-    res = solve(problem, provider, SolverConfig(steps=2))
-    assert calls and res.steps_accepted <= 2
+        def __call__(self, ctx):
+            calls.append(ctx.step)
+            assert ctx.rotations.shape == ctx.gradient.shape == motion.rotations.shape
+            assert ctx.mask.dtype == bool and ctx.initial is motion and ctx.source_embeddings is None
+            return -2.0 * ctx.gradient  # any positive multiple: the solver normalises
+
+    res = solve(problem, Doubled(), SolverConfig(steps=2))
+    assert calls[0] == 0 and calls == list(range(len(calls))) and res.steps_accepted <= 2
     assert res.energy_history[-1] <= res.energy_history[0]
+
+
+class _CountingProblem(EnergyProblem):
+    """An EnergyProblem that counts its evaluations with and without the gradient."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.counts = {True: 0, False: 0}
+
+    def evaluate(self, rotations, need_gradient=True):
+        self.counts[need_gradient] += 1
+        return super().evaluate(rotations, need_gradient)
+
+
+def test_a_provider_that_needs_no_gradient_makes_the_loop_evaluate_none(noisy):
+    rig, motion = noisy
+    smooth = motion.rotations.copy()
+
+    class TowardsRest:  # a gradient-free direction: towards the first frame's pose
+        needs_gradient = False
+
+        def __call__(self, ctx):
+            assert ctx.gradient is None
+            return smooth[:1] - ctx.rotations
+
+    free = _CountingProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1))
+    res = solve(free, TowardsRest(), SolverConfig(steps=3))
+    assert free.counts[True] == 0 and free.counts[False] == res.timings_s["energy_evaluations"] >= 4
+    assert res.energy_history[-1] <= res.energy_history[0]
+    with_gradient = _CountingProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1))
+    solve(with_gradient, gradient_direction, SolverConfig(steps=3))
+    assert with_gradient.counts[True] >= 1 and with_gradient.counts[False] >= 3
 
 
 def test_penetration_term_drives_the_solver(demo_target):
