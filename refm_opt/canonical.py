@@ -16,8 +16,8 @@ FINGERS = ("Thumb", "Index", "Middle", "Ring", "Pinky")
 REQUIRED = ("Hips", "Head") + tuple(
     f"{s}{j}" for s in SIDES for j in ("UpLeg", "Leg", "Foot", "Arm", "ForeArm", "Hand")
 )
-# The editable joints of ``core22_limbs``: arm and leg chains.
 FOOT_JOINTS = ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")  # the joints that touch the floor
+# The editable joints of ``core22_limbs``: arm and leg chains.
 LIMB_JOINTS = tuple(f"{s}{j}" for s in SIDES for j in ("Shoulder", "Arm", "ForeArm", "Hand", "UpLeg", "Leg", "Foot", "ToeBase"))
 
 

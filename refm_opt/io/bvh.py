@@ -36,7 +36,7 @@ import numpy as np
 from refm_opt import quaternion as quat
 from refm_opt.chunks import frame_chunks
 from refm_opt.errors import InputError
-from refm_opt.io.atomic import atomic_open
+from refm_opt.io.atomic import atomic_write_bytes
 from refm_opt.io.bvh_positions import (
     POSITION_CONVENTIONS,
     PositionChoice,
@@ -535,6 +535,4 @@ def write_bvh(
     positions: str = "absolute",
 ) -> None:
     """Write ``motion`` on ``skeleton`` to a BVH file atomically (see ``bvh_bytes``)."""
-    data = bvh_bytes(skeleton, motion, channels, units, positions)
-    with atomic_open(path, "wb") as fh:
-        fh.write(data)
+    atomic_write_bytes(path, bvh_bytes(skeleton, motion, channels, units, positions))

@@ -27,9 +27,10 @@ from refm_opt import quaternion as quat
 from refm_opt.canonical import topology
 from refm_opt.chunks import frame_chunks
 from refm_opt.kinematics import local_from_world, motion_world
-from refm_opt.retarget.root_placement import CONTACT_PERCENTILE, foot_indices, root_from_hips, target_clearance
+from refm_opt.retarget.root_placement import foot_clearance, foot_indices, root_from_hips, target_clearance
 from refm_opt.rig import RigPair
 from refm_opt.skeleton import Motion
+
 
 def _drivers(pair: RigPair) -> tuple[np.ndarray, dict[int, int]]:
     """Per target joint, the source joint whose world delta drives it (-1: none), and the extra joints copied by name."""
@@ -109,7 +110,7 @@ def copy_retarget(pair: RigPair, motion: Motion | None = None) -> Motion:
     rotations, hips_s, lowest_foot = _copy_frames(pair, motion)
     rotations = quat.sign_continuity(rotations, axis=0)
     ratio = pair.target_ref.hips_height / pair.source_ref.hips_height
-    c_s = float(np.percentile(lowest_foot, CONTACT_PERCENTILE))
+    c_s = foot_clearance(lowest_foot)
     c_t = target_clearance(pair, foot_indices(tgt.mapping), c_s, ratio)
     hips_t = np.empty_like(hips_s)
     hips_t[:, [0, 2]] = ratio * hips_s[:, [0, 2]]

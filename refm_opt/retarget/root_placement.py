@@ -23,10 +23,15 @@ def foot_indices(mapping: RigMapping) -> list[int]:
     return mapping.rig_indices(FOOT_JOINTS)
 
 
+def foot_clearance(lowest_foot: np.ndarray) -> float:
+    """Height (m) of the lowest foot joint when in contact: ``CONTACT_PERCENTILE`` over frames of the lowest
+    foot joint's height per frame (T,)."""
+    return float(np.percentile(lowest_foot, CONTACT_PERCENTILE))
+
+
 def contact_clearance(positions: np.ndarray, mapping: RigMapping) -> float:
-    """Height (m) of the lowest foot joint when in contact: ``CONTACT_PERCENTILE`` over frames of (T, J, 3) ``positions``."""
-    lowest = positions[:, foot_indices(mapping), 1].min(axis=1)
-    return float(np.percentile(lowest, CONTACT_PERCENTILE))
+    """``foot_clearance`` of world joint positions (T, J, 3)."""
+    return foot_clearance(positions[:, foot_indices(mapping), 1].min(axis=1))
 
 
 def target_clearance(pair: RigPair, joints: list[int], source_clearance: float, ratio: float) -> float:

@@ -6,6 +6,7 @@ import pytest
 from refm_opt import chunks
 from refm_opt import quaternion as quat
 from refm_opt.chunks import frame_chunks
+from refm_opt.errors import InputError
 from refm_opt.io.bvh import bvh_bytes, read_bvh
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.resample import slerp_frames
@@ -66,11 +67,11 @@ def test_motion_checks_by_chunks_name_the_frame(monkeypatch):
     rot = np.zeros((10, 2, 4))
     rot[..., 0] = 1.0
     rot[6, 1] = 0.0
-    with pytest.raises(Exception, match="frame 6"):
+    with pytest.raises(InputError, match="frame 6"):
         Motion(rot, np.zeros((10, 3)), 30.0)
     rot[6, 1, 0] = 2.0  # not unit: renormalised there only, the given array unchanged
     m = Motion(rot, np.zeros((10, 3)), 30.0)
     assert m.rotations[6, 1, 0] == 1.0 and rot[6, 1, 0] == 2.0
     rot[8, 0, 2] = np.nan
-    with pytest.raises(Exception, match="frame 8"):
+    with pytest.raises(InputError, match="frame 8"):
         Motion(rot, np.zeros((10, 3)), 30.0)
