@@ -30,7 +30,8 @@ from evaluation.metrics import MotionEvaluator
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.pipeline import RetargetOptions, retarget
-from refm_opt.refine_direct import DirectConfig, direct_problem, direction_provider, penetration_term, semantic_model
+from refm_opt.energy.pen_terms import pen_term_for
+from refm_opt.refine_direct import DirectConfig, direct_problem, direction_provider, semantic_model
 from refm_opt.solver import solve, solve_converged
 
 
@@ -78,9 +79,9 @@ def main(argv: list[str] | None = None) -> None:
         for formulation, sem_switch in variants:
             energy = EnergyConfig() if sem_switch == "on" else replace(EnergyConfig(), sem=0.0)
             sem, _ = semantic_model(pair, result.motion, energy)
-            config = replace(base, pen_formulation=formulation, mask=args.mask)
+            config = replace(base, pen=replace(base.pen, formulation=formulation), mask=args.mask)
             t = time.perf_counter()
-            term = penetration_term(pair, formulation)
+            term = pen_term_for(pair.target.character, pair.target.mapping, config.pen)
             term_build = time.perf_counter() - t
             t = time.perf_counter()
             problem = direct_problem(pair, motion, energy, config, term, sem, source_part[2])

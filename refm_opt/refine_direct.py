@@ -17,10 +17,11 @@ the report's weights are usable as they are:
 E_sem compares each window with the same frames of the source on its own
 skeleton (the source embeddings are inputs of the energy Function).
 
-E_pen is sampled at ``pen_rate`` frames per second (every sixth frame of a
+E_pen is sampled at ``PenConfig.rate`` frames per second (every sixth frame of a
 60 fps clip): penetration changes slowly next to the temporal smoothing of
 the direction, and E_pen is most of the cost. On Linux, E_pen is
-evaluated in a forked child process (``energy.term_worker``) while the
+evaluated in a forked child process (``energy.term_worker``, through
+``energy.pen_terms``) while the
 CasADi energy (with E_sem) runs, so the two halves share the two cores.
 
 Direction: the negative gradient low-passed over time (Gaussian,
@@ -55,7 +56,6 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
-import weakref
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from typing import ClassVar
@@ -64,16 +64,14 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from refm_opt import quaternion as quat
-from refm_opt.energy.config import EnergyConfig
-from refm_opt.energy.penetration_term import PenetrationTerm
-from refm_opt.energy.sphere_term import SpherePenetrationTerm
-from refm_opt.energy.term_worker import TermWorker, worker_for
+from refm_opt.energy.config import EnergyConfig, PenConfig
+from refm_opt.energy.pen_terms import pen_term_for
 from refm_opt.errors import InputError
 from refm_opt.plugins import registry
 from refm_opt.processes import exit_with_parent
 from refm_opt.resample import resample, resampled_length, slerp_frames
 from refm_opt.rig import RigPair
-from refm_opt.skeleton import Character, Motion
+from refm_opt.skeleton import Motion
 from refm_opt.solver import MASKS, EnergyProblem, SolverConfig, StepContext, solve
 
 PROGRESS_WINDOWS = 10  # show a progress bar from this many windows on
@@ -88,11 +86,8 @@ class DirectConfig:
 
     solver: SolverConfig = SolverConfig(normalise="max")
     mask: str = "core22_limbs"
-    pen_formulation: str = "vertices"  # "vertices" (the STaR vertex formulation) or "spheres" (sphere proxies)
-    pen_samples: tuple[int, int] = (200, 2000)  # vertex formulation: query samples, reference pool
-    pen_worker: bool = True  # evaluate E_pen in a forked child process, overlapping the CasADi energy (term_worker)
+    pen: PenConfig = PenConfig()
     temporal_sigma_s: float = 10.0 / 60.0
-    pen_rate: float = 10.0  # frames per second at which E_pen samples the clip (stride = round(fps / pen_rate))
     window_frames: int = 240
     overlap_frames: int = 40
     solve_fps: float = 60.0  # clips above this rate are solved at it and the correction carried back
@@ -117,49 +112,6 @@ class SmoothedGradient:
         if self.sigma_frames <= 0 or gradient.shape[0] < 2:
             return -gradient
         return -gaussian_filter1d(gradient, self.sigma_frames, axis=0, mode="nearest")
-
-
-PEN_FORMULATIONS = ("vertices", "spheres")
-_PEN_TERMS: "weakref.WeakKeyDictionary[Character, dict]" = weakref.WeakKeyDictionary()
-
-
-def penetration_term(pair: RigPair, formulation: str = DirectConfig.pen_formulation,
-                     samples: tuple[int, int] = DirectConfig.pen_samples, worker: bool = DirectConfig.pen_worker):
-    """The target's E_pen term (built once per character, formulation and sample counts), or None without a mesh.
-
-    ``worker``: served by a ``TermWorker`` child process where forking is safe (Linux; one per term).
-    """
-    if formulation not in PEN_FORMULATIONS:
-        raise InputError(f"unknown E_pen formulation {formulation!r}; known: {', '.join(PEN_FORMULATIONS)}")
-    ch = pair.target.character
-    if ch is None:
-        return None
-    terms = _PEN_TERMS.setdefault(ch, {})
-    key = (formulation, samples if formulation == "vertices" else None)
-    if key not in terms:
-        if formulation == "vertices":
-            terms[key] = PenetrationTerm(ch, pair.target.mapping, n_query=samples[0], n_reference=samples[1])
-        else:
-            terms[key] = SpherePenetrationTerm(ch, pair.target.mapping)
-    if not worker:
-        return terms[key]
-    if (key, "worker") not in terms:
-        terms[(key, "worker")] = worker_for(terms[key]) or terms[key]
-    served = terms[(key, "worker")]
-    if isinstance(served, TermWorker):
-        _keep_running(served)
-    return served
-
-
-WORKERS_RUNNING = 4  # E_pen child processes kept alive; the least recently used beyond that stop (and restart if used)
-_RECENT_WORKERS: list = []  # weak references, most recently used first
-
-
-def _keep_running(worker: TermWorker) -> None:
-    alive = [w for w in (r() for r in _RECENT_WORKERS) if w is not None and w is not worker]
-    for old in alive[WORKERS_RUNNING - 1:]:
-        old.close()
-    _RECENT_WORKERS[:] = [weakref.ref(w) for w in [worker] + alive[:WORKERS_RUNNING - 1]]
 
 
 def _windows(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
@@ -192,7 +144,7 @@ def direct_problem(pair: RigPair, motion: Motion, energy: EnergyConfig, config: 
     ``term``: E_pen or None; ``sem``: a semantic model (or None) with ``source``, the source frames of ``motion``.
     """
     pen_weight = energy.pen / (PEN_DEPTH_UNIT * 1.7 / term.height) if term is not None else 0.0
-    stride = max(1, int(round(motion.fps / config.pen_rate)))
+    stride = config.pen.stride(motion.fps)
     tgt = pair.target
     semantic = sem_target = None
     if sem is not None:
@@ -291,8 +243,8 @@ def _worker_start(pair: RigPair, energy: EnergyConfig, config: DirectConfig, wit
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
-    config = replace(config, pen_worker=False)
-    term = penetration_term(pair, config.pen_formulation, config.pen_samples, worker=False) if energy.pen > 0 else None
+    config = replace(config, pen=replace(config.pen, worker=False))
+    term = pen_term_for(pair.target.character, pair.target.mapping, config.pen) if energy.pen > 0 else None
     sem = registry().semantic_model() if with_sem else None
     _WORKER.update(pair=pair, energy=energy, config=config, term=term, sem=sem)
 
@@ -332,7 +284,7 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     in_process = _worker_count(config, len(_windows(solve_frames, config.window_frames, config.overlap_frames))) == 1
     with_pen = energy.pen > 0 and pair.target.character is not None
     # Workers build their own E_pen term: the caller builds (and forks a worker for) one only to solve here.
-    term = penetration_term(pair, config.pen_formulation, config.pen_samples, config.pen_worker) if with_pen and in_process else None
+    term = pen_term_for(pair.target.character, pair.target.mapping, config.pen) if with_pen and in_process else None
     sem, sem_note = semantic_model(pair, motion, energy)
     source = pair.source.motion if sem is not None else None
     if rate is not None:
@@ -356,7 +308,7 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
         "solve_fps": solve_fps,
         "weights": asdict(energy),
         "sem": sem_note,
-        "pen": config.pen_formulation if with_pen else ("off: weight 0" if energy.pen <= 0 else "off: the target has no mesh"),
+        "pen": config.pen.formulation if with_pen else ("off: weight 0" if energy.pen <= 0 else "off: the target has no mesh"),
         "mask": config.mask,
         "timings_s": {"total": time.perf_counter() - t0,
                       "energy_evaluations": sum(r.timings_s["energy_evaluations"] for r in results)},

@@ -65,9 +65,10 @@ class EnergyProblem:
     weights : (init, smo, curv) weights.
     relative_curvature : the curv weight applies to E_curv / kappa(m0) (a relative increase) instead of E_curv.
     mask : editable joint set (see ``editable_joints``).
-    pen_term : an E_pen term of the target (``energy.penetration_term`` or ``energy.sphere_term``; optional),
-        weighted by ``pen_weight``; or an ``energy.term_worker.TermWorker`` serving one, which evaluates
-        E_pen in a child process while the CasADi Function runs.
+    pen_term : an E_pen term of the target (``energy.pen_protocol.PenTerm``: ``energy.vertex_term``,
+        ``energy.sphere_term``, or an ``energy.term_worker.TermWorker`` serving one, which evaluates E_pen in a
+        child process while the CasADi Function runs; see ``energy.pen_terms.pen_term_for``; optional),
+        weighted by ``pen_weight``.
     pen_stride : E_pen is the mean over every ``pen_stride``-th frame (from frame 0); its gradient is zero elsewhere.
     semantic : optional embedding Function ``(Q, R) -> (D, W)`` of the target rig (E_sem, see ``energy.energy``),
         with ``sem_target`` (D, W) the source's window embeddings and ``sem_weight`` its weight.
@@ -119,35 +120,31 @@ class EnergyProblem:
         args = (clip_matrix(rotations), self._R, self._Q0, self.kappa0, self.weights) + self._extra
         T, J = rotations.shape[:2]
         k = self.pen_stride
-        pen_args = (rotations[::k], self.initial.root_translation[::k], need_gradient)
-        worker = self.pen_term if hasattr(self.pen_term, "submit") else None  # a TermWorker: E_pen runs meanwhile
-        if worker is not None:
-            worker_s0 = worker.seconds
-            worker.submit(*pen_args)
+        pen = self.pen_term
+        if pen is not None:  # submitted first: a worker-served term evaluates while the CasADi Function runs
+            pen_s0 = pen.seconds
+            pen.submit(rotations[::k], self.initial.root_translation[::k], need_gradient)
         try:
             out = (self.function if need_gradient else self.value_function)(*args)
         finally:
             t1 = time.perf_counter()
-            if worker is not None:
-                pen_result = worker.result()
+            if pen is not None:
+                pen_result = pen.result()
         self.timings["energy_s"] += t1 - t0
         grad = np.array(out[5]).T.reshape(T, J, 4) if need_gradient else None
         terms = dict(zip(TERM_NAMES, (float(out[1]), float(out[2]), float(out[3]))))
         if self.semantic is not None:
             terms["sem"] = float(out[6] if need_gradient else out[5])
         total = float(out[0])
-        if self.pen_term is not None:
-            if worker is None:
-                pen_result = self.pen_term.value_and_gradient(*pen_args)
-            pen, pen_grad, _ = pen_result
-            terms["pen"] = pen
-            total += self.pen_weight * pen
+        if pen is not None:
+            value, pen_grad, _ = pen_result
+            terms["pen"] = value
+            total += self.pen_weight * value
             if need_gradient:
                 grad = grad.copy()
                 grad[::k] += self.pen_weight * pen_grad
-            t2 = time.perf_counter()
-            self.timings["pen_s"] += worker.seconds - worker_s0 if worker is not None else t2 - t1
-            self.timings["pen_wait_s"] += t2 - t1
+            self.timings["pen_s"] += pen.seconds - pen_s0
+            self.timings["pen_wait_s"] += time.perf_counter() - t1
         return total, terms, grad
 
     def project(self, rotations: np.ndarray) -> np.ndarray:

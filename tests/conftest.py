@@ -66,8 +66,8 @@ def cmu131_path() -> Path:
 @pytest.fixture(scope="module")
 def capsules(demo_target):
     """A torso capsule with an arm capsule 10 cm into it, its mapping and a small vertex E_pen term."""
-    from refm_opt.energy.penetration_term import PenetrationTerm
+    from refm_opt.energy.vertex_term import VertexPenetrationTerm
     from test_metrics import body_with_arm
 
     ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1)
-    return ch, m, PenetrationTerm(ch, m, n_query=60, n_reference=600)
+    return ch, m, VertexPenetrationTerm(ch, m, n_query=60, n_reference=600)

@@ -9,6 +9,7 @@ import pytest
 from refm_opt import quaternion as quat
 from refm_opt.cli import main
 from refm_opt.pipeline import RetargetOptions, retarget
+from refm_opt.energy.config import PenConfig
 from refm_opt.errors import InputError
 from refm_opt.refine_direct import DirectConfig, _windows, direct_config, refine_direct
 from refm_opt.skeleton import Motion
@@ -96,7 +97,7 @@ def test_cli_rejects_bad_config_and_steps(tmp_path, demo_paths, capsys):
 
 def test_sphere_formulation_runs_and_reports(copied):
     pair, motion = copied.pair, copied.motion
-    out, report = refine_direct(pair, motion, config=DirectConfig(pen_formulation="spheres"))
+    out, report = refine_direct(pair, motion, config=DirectConfig(pen=PenConfig(formulation="spheres")))
     assert report["energy"]["pen"] == "spheres"
     _check_refined(pair, motion, out)
 

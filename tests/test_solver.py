@@ -101,14 +101,14 @@ def test_a_provider_that_needs_no_gradient_makes_the_loop_evaluate_none(noisy):
 
 
 def test_penetration_term_drives_the_solver(demo_target):
-    from refm_opt.energy.penetration_term import PenetrationTerm
+    from refm_opt.energy.vertex_term import VertexPenetrationTerm
     from test_metrics import body_with_arm
 
     ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1)
     sk = ch.skeleton
     T = 5
     motion = Motion(np.broadcast_to(sk.rest_rotations, (T, sk.num_joints, 4)), np.tile(sk.offsets[0], (T, 1)), 60.0)
-    term = PenetrationTerm(ch, m, n_query=60, n_reference=600)
+    term = VertexPenetrationTerm(ch, m, n_query=60, n_reference=600)
     problem = EnergyProblem(sk, m, motion, weights=(0.1, 0.1, 0.0), pen_term=term, pen_weight=20.0)
     res = solve(problem)
     assert res.steps_accepted >= 1

@@ -6,7 +6,7 @@ import pytest
 from refm_opt.energy.term_worker import TermWorker, fork_available
 from refm_opt.skeleton import Motion
 from refm_opt.solver import EnergyProblem, solve
-from test_penetration_term import _poses
+from test_vertex_term import _poses
 
 pytestmark = pytest.mark.skipif(not fork_available(), reason="this platform cannot fork child processes")
 
@@ -77,13 +77,13 @@ def test_a_closed_worker_restarts_on_the_next_request(capsules):
 
 
 def test_few_worker_processes_stay_running():
-    from refm_opt.refine_direct import WORKERS_RUNNING, _keep_running
+    from refm_opt.energy.pen_terms import WORKERS_RUNNING, keep_running
 
     workers = [TermWorker(_Failing()) for _ in range(WORKERS_RUNNING + 2)]
     try:
         for w in workers:
             w._start()
-            _keep_running(w)
+            keep_running(w)
         assert [w.running for w in workers] == [False, False] + [True] * WORKERS_RUNNING
     finally:
         for w in workers:

@@ -37,3 +37,26 @@ class EnergyConfig:
             if not isinstance(value, (int, float)) or value < 0:
                 raise InputError(f"{key} must be a non-negative number, got {value!r}", path, f"key {key!r}")
         return cls(**{k: float(v) for k, v in data.items()})
+
+
+PEN_FORMULATIONS = ("vertices", "spheres")
+
+
+@dataclass(frozen=True)
+class PenConfig:
+    """How E_pen is evaluated (its weight is ``EnergyConfig.pen``; the terms: ``energy.pen_terms``)."""
+
+    formulation: str = "vertices"  # "vertices" (the STaR vertex formulation, energy.vertex_term) or "spheres"
+    samples: tuple[int, int] = (200, 2000)  # vertex formulation: query samples, reference pool
+    worker: bool = True  # evaluate in a forked child process, overlapping the CasADi energy (energy.term_worker)
+    rate: float = 10.0  # frames per second at which E_pen samples a clip
+
+    def __post_init__(self) -> None:
+        if self.formulation not in PEN_FORMULATIONS:
+            raise InputError(f"unknown E_pen formulation {self.formulation!r}; known: {', '.join(PEN_FORMULATIONS)}")
+        if not self.rate > 0:
+            raise InputError(f"the E_pen rate must be positive, got {self.rate!r}")
+
+    def stride(self, fps: float) -> int:
+        """E_pen samples every ``stride``-th frame of a clip at ``fps``: ``round(fps / rate)``, at least 1."""
+        return max(1, int(round(fps / self.rate)))

@@ -31,6 +31,7 @@ from refm_opt import quaternion as quat
 
 from refm_opt.canonical import SIDES, topology
 from refm_opt.energy.joint_transforms import JointTransformMap, apply_columns, point_gradient
+from refm_opt.energy.pen_protocol import InlineEvaluation
 from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character
@@ -123,8 +124,8 @@ def _bone_pairs_allowed() -> np.ndarray:
     return ok
 
 
-class SpherePenetrationTerm:
-    """E_pen of one character by sphere proxies (module notes); same interface as ``PenetrationTerm``."""
+class SpherePenetrationTerm(InlineEvaluation):
+    """E_pen of one character by sphere proxies (module notes); same interface as ``VertexPenetrationTerm``."""
 
     def __init__(self, character: Character, mapping: RigMapping, spacing: float = 0.06):
         self.character = character

@@ -25,16 +25,17 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, body_regions
+from refm_opt.energy.joint_transforms import JointTransformMap, apply_columns, joint_transforms_symbolic, point_gradient
+from refm_opt.energy.pen_protocol import InlineEvaluation
 from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character
 from refm_opt.skinning import BlendSkinner, dense_weight_rows, vertex_normals
-from refm_opt.energy.joint_transforms import JointTransformMap, apply_columns, joint_transforms_symbolic, point_gradient
 
 SLOTS_KEPT = 4  # the line search's three candidates and the current point
 
 
-class PenetrationTerm:
+class VertexPenetrationTerm(InlineEvaluation):
     """E_pen of one character (see module notes): samples, CasADi function, NumPy twin."""
 
     def __init__(self, character: Character, mapping: RigMapping, n_query: int = 400, n_reference: int = 3000,

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from refm_opt import quaternion as quat
-from refm_opt.energy.penetration_term import PenetrationTerm
+from refm_opt.energy.vertex_term import VertexPenetrationTerm
 from refm_opt.energy.terms import clip_matrix
 from test_metrics import body_with_arm
 
@@ -26,7 +26,7 @@ def test_value_matches_numpy_and_sees_penetration(capsules):
     value = float(f(clip_matrix(rot), root.T, *term.pair_inputs(pairs))[0])
     assert value == pytest.approx(term.value_numpy(rot, root, pairs), rel=1e-9)
     assert value > 0
-    free = PenetrationTerm(*body_with_arm(ch.skeleton, -0.05)[:2], n_query=60, n_reference=600)
+    free = VertexPenetrationTerm(*body_with_arm(ch.skeleton, -0.05)[:2], n_query=60, n_reference=600)
     rot0, root0 = _poses(ch.skeleton, m, [0.0])
     assert free.value_numpy(rot0, root0) == 0.0
 
