@@ -25,7 +25,8 @@ EXIT_BAD_INPUT = 2
 def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     from refm_opt.pipeline import INITIALISERS, REFINERS
     from refm_opt.refine_direct import DirectConfig
-    from refm_opt.solver import MASKS, SolverConfig
+    from refm_opt.energy.problem import MASKS
+    from refm_opt.solver import SolverConfig
 
     p.add_argument("--init", default="copy", choices=sorted(INITIALISERS), help="initialisation (default copy)")
     p.add_argument("--refine", default="none", choices=sorted(REFINERS), help="refinement (default none)")

@@ -1,18 +1,12 @@
 """``--refine direct``: the projected-descent solver on the motion energy, over windows of a clip.
 
-Energy scales. The terms keep the report's formulas (``energy.terms``); the
-weights of ``EnergyConfig`` multiply each term in a natural unit so that
-the report's weights are usable as they are:
-
-- ``E_curv`` is divided by ``kappa(m0)``: our kappa is in m/s^2 (dt = 1/60
-  s), where any edit moves it by whole units; relative to ``m0`` a weight of
-  0.1 costs 0.1 per 100 % more curvature;
-- ``E_pen`` (mean penetration depth / height) is divided by 1 cm at 1.7 m,
-  i.e. it counts centimetres of mean depth;
-- ``E_init``, ``E_smo`` and ``E_sem`` (1 - Sem_sim, through the installed
-  semantic encoder, ``plugins.Registry.semantic_model``) are unit-free
-  already. Without an installed encoder, or without the source clip (a
-  refinement of a motion alone), E_sem is off and the report says why.
+Energy scales: the weights of ``EnergyConfig`` apply in the natural units of
+``energy.problem`` (E_curv relative to the initial motion's, E_pen in
+centimetres of mean depth at 1.7 m), so the report's weights are usable as
+they are. E_sem is 1 - Sem_sim through the installed semantic encoder
+(``plugins.Registry.semantic_model``). Without an installed encoder, or
+without the source clip (a refinement of a motion alone), E_sem is off and
+the report says why.
 
 E_sem compares each window with the same frames of the source on its own
 skeleton (the source embeddings are inputs of the energy Function).
@@ -72,17 +66,17 @@ from refm_opt.processes import exit_with_parent
 from refm_opt.resample import resample, resampled_length, slerp_frames
 from refm_opt.rig import RigPair
 from refm_opt.skeleton import Motion
-from refm_opt.solver import MASKS, EnergyProblem, SolverConfig, StepContext, solve
+from refm_opt.energy.problem import MASKS, EnergyProblem
+from refm_opt.solver import SolverConfig, StepContext, solve
 
 PROGRESS_WINDOWS = 10  # show a progress bar from this many windows on
 PARALLEL_WINDOWS = 24  # solve windows in worker processes from this many windows on (worth their start-up)
-PEN_DEPTH_UNIT = 0.01 / 1.7  # E_pen unit: 1 cm of mean depth on a 1.7 m character (fraction of height)
 
 
 @dataclass(frozen=True)
 class DirectConfig:
     """Settings of the direct refinement besides the energy weights (``mask``: the editable joints,
-    ``solver.MASKS``, checked here once)."""
+    ``energy.problem.MASKS``, checked here once)."""
 
     solver: SolverConfig = SolverConfig(normalise="max")
     mask: str = "core22_limbs"
@@ -139,20 +133,17 @@ def semantic_model(pair: RigPair, motion: Motion, energy: EnergyConfig):
 
 def direct_problem(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term,
                    sem=None, source: Motion | None = None) -> EnergyProblem:
-    """The energy of ``motion`` on the target with the scales of the module notes.
+    """The energy of ``motion`` on the target, weights in natural units (``energy.problem``).
 
     ``term``: E_pen or None; ``sem``: a semantic model (or None) with ``source``, the source frames of ``motion``.
     """
-    pen_weight = energy.pen / (PEN_DEPTH_UNIT * 1.7 / term.height) if term is not None else 0.0
-    stride = config.pen.stride(motion.fps)
     tgt = pair.target
     semantic = sem_target = None
     if sem is not None:
         semantic = sem.embedding_function(tgt.skeleton, tgt.mapping, motion.num_frames, motion.fps)
         sem_target = sem.embed(pair.source.skeleton, pair.source.mapping, source).T
-    return EnergyProblem(tgt.skeleton, tgt.mapping, motion, (energy.init, energy.smo, energy.curv),
-                         config.mask, energy.dt, energy.eps, term, pen_weight, stride, relative_curvature=True,
-                         semantic=semantic, sem_target=sem_target, sem_weight=energy.sem if sem is not None else 0.0)
+    return EnergyProblem(tgt.skeleton, tgt.mapping, motion, energy, config.mask, term, config.pen.stride(motion.fps),
+                         semantic, sem_target)
 
 
 def direction_provider(motion: Motion, config: DirectConfig):
@@ -317,6 +308,6 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
 
 
 def direct_config(steps: int = SolverConfig.steps, mask: str = DirectConfig.mask) -> DirectConfig:
-    """The default ``DirectConfig`` with at most ``steps`` solver steps on the editable joints of ``mask`` (``solver.MASKS``)."""
+    """The default ``DirectConfig`` with at most ``steps`` solver steps on the editable joints of ``mask`` (``energy.problem.MASKS``)."""
     base = DirectConfig()
     return replace(base, solver=replace(base.solver, steps=steps), mask=mask)

@@ -13,7 +13,8 @@ from refm_opt.energy.config import PenConfig
 from refm_opt.errors import InputError
 from refm_opt.refine_direct import DirectConfig, _windows, direct_config, refine_direct
 from refm_opt.skeleton import Motion
-from refm_opt.solver import SolverConfig, editable_joints
+from refm_opt.energy.problem import editable_joints
+from refm_opt.solver import SolverConfig
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,9 @@ from refm_opt.energy.energy import build_energy, build_energy_value
 from refm_opt.energy.terms import clip_matrix
 from refm_opt.mapping.rig_mapping import map_rig
 from refm_opt.skeleton import Motion
-from refm_opt.solver import EnergyProblem, editable_joints, solve
+from refm_opt.energy.config import EnergyConfig
+from refm_opt.energy.problem import EnergyProblem, editable_joints
+from refm_opt.solver import solve
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +92,7 @@ def test_e_sem_in_the_solver_is_one_minus_sem_sim(setup):
 
     sem, sk, mapping, motion, target = setup
     cb = sem.embedding_function(sk, mapping, motion.num_frames, motion.fps)
-    problem = EnergyProblem(sk, mapping, motion, (0.1, 0.1, 0.1), semantic=cb, sem_target=target, sem_weight=2.0)
+    problem = EnergyProblem(sk, mapping, motion, EnergyConfig(sem=2.0), semantic=cb, sem_target=target, units="raw")
     total, terms, grad = problem.evaluate(problem.rot0)
     source = Motion(np.tile(sk.rest_rotations[None], (motion.num_frames, 1, 1)), motion.root_translation, motion.fps)
     sim = semantic_similarity(sem, (sk, mapping, source), (sk, mapping, motion))

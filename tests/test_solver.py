@@ -6,7 +6,9 @@ import pytest
 from refm_opt import quaternion as quat
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.skeleton import Motion
-from refm_opt.solver import EnergyProblem, SolverConfig, editable_joints, gradient_direction, solve
+from refm_opt.energy.config import EnergyConfig
+from refm_opt.energy.problem import EnergyProblem, editable_joints
+from refm_opt.solver import SolverConfig, gradient_direction, solve
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +22,7 @@ def noisy(demo_clip, demo_target):
 
 def test_energy_never_increases_and_masked_joints_stay(noisy):
     rig, motion = noisy
-    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1))
+    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
     res = solve(problem)
     assert res.steps_accepted >= 1
     assert all(b <= a for a, b in zip(res.energy_history, res.energy_history[1:]))
@@ -35,7 +37,7 @@ def test_optimal_motion_takes_zero_steps(noisy):
     rig, motion = noisy
     still = Motion(np.repeat(motion.rotations[:1], 10, axis=0), np.repeat(motion.root_translation[:1], 10, axis=0),
                    motion.fps)
-    res = solve(EnergyProblem(rig.skeleton, rig.mapping, still))
+    res = solve(EnergyProblem(rig.skeleton, rig.mapping, still, units="raw"))
     assert res.steps_accepted == 0 and res.stop_reason in ("zero_direction", "no_improvement")
 
 
@@ -51,7 +53,7 @@ def test_masks(noisy):
 
 def test_custom_direction_provider_runs_through_the_same_loop(noisy):
     rig, motion = noisy
-    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1))
+    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
     calls = []
 
     class Doubled:
@@ -91,11 +93,11 @@ def test_a_provider_that_needs_no_gradient_makes_the_loop_evaluate_none(noisy):
             assert ctx.gradient is None
             return smooth[:1] - ctx.rotations
 
-    free = _CountingProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1))
+    free = _CountingProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
     res = solve(free, TowardsRest(), SolverConfig(steps=3))
     assert free.counts[True] == 0 and free.counts[False] == res.timings_s["energy_evaluations"] >= 4
     assert res.energy_history[-1] <= res.energy_history[0]
-    with_gradient = _CountingProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1))
+    with_gradient = _CountingProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
     solve(with_gradient, gradient_direction, SolverConfig(steps=3))
     assert with_gradient.counts[True] >= 1 and with_gradient.counts[False] >= 3
 
@@ -109,7 +111,7 @@ def test_penetration_term_drives_the_solver(demo_target):
     T = 5
     motion = Motion(np.broadcast_to(sk.rest_rotations, (T, sk.num_joints, 4)), np.tile(sk.offsets[0], (T, 1)), 60.0)
     term = VertexPenetrationTerm(ch, m, n_query=60, n_reference=600)
-    problem = EnergyProblem(sk, m, motion, weights=(0.1, 0.1, 0.0), pen_term=term, pen_weight=20.0)
+    problem = EnergyProblem(sk, m, motion, EnergyConfig(curv=0.0, pen=20.0), pen_term=term, units="raw")
     res = solve(problem)
     assert res.steps_accepted >= 1
     assert res.term_history[-1]["pen"] < res.term_history[0]["pen"]
@@ -119,9 +121,9 @@ def test_converged_reference_is_at_least_as_low_as_the_k_step_solve(noisy):
     from refm_opt.solver import solve_converged
 
     rig, motion = noisy
-    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1))
+    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
     k_step = solve(problem)
-    reference = solve_converged(EnergyProblem(rig.skeleton, rig.mapping, motion, weights=(0.1, 1.0, 0.1)),
+    reference = solve_converged(EnergyProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw"),
                                 max_steps=30, lbfgs_iterations=30)
     assert reference.energy_history[-1] <= k_step.energy_history[-1] + 1e-12
     frozen = ~problem.mask

@@ -5,7 +5,9 @@ import pytest
 
 from refm_opt.energy.term_worker import TermWorker, fork_available
 from refm_opt.skeleton import Motion
-from refm_opt.solver import EnergyProblem, solve
+from refm_opt.energy.config import EnergyConfig
+from refm_opt.energy.problem import EnergyProblem
+from refm_opt.solver import solve
 from test_vertex_term import _poses
 
 pytestmark = pytest.mark.skipif(not fork_available(), reason="this platform cannot fork child processes")
@@ -37,7 +39,7 @@ def test_solve_with_worker_equals_solve_in_process(capsules):
     motion = Motion(np.broadcast_to(sk.rest_rotations, (T, sk.num_joints, 4)), np.tile(sk.offsets[0], (T, 1)), 60.0)
     worker = TermWorker(term)
     try:
-        results = [solve(EnergyProblem(sk, m, motion, weights=(0.1, 0.1, 0.0), pen_term=t, pen_weight=20.0))
+        results = [solve(EnergyProblem(sk, m, motion, EnergyConfig(curv=0.0, pen=20.0), pen_term=t, units="raw"))
                    for t in (term, worker)]
     finally:
         worker.close()
