@@ -28,8 +28,8 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     from refm_opt.energy.problem import MASKS
     from refm_opt.solver import SolverConfig
 
-    p.add_argument("--init", default="copy", choices=sorted(INITIALISERS), help="initialisation (default copy)")
-    p.add_argument("--refine", default="none", choices=sorted(REFINERS), help="refinement (default none)")
+    p.add_argument("--init", default="copy", choices=INITIALISERS.names(), help="initialisation (default copy)")
+    p.add_argument("--refine", default="none", choices=REFINERS.names(), help="refinement (default none)")
     p.add_argument("--fps", help=f"output frame rate in (0, {MAX_FPS:g}] (default: the source's)")
     p.add_argument("--frames", metavar="A:B", help="source frames A to B-1 (Python slice)")
     p.add_argument("--map", dest="source_map", metavar="FILE", help="TOML joint mapping for the source rig")

@@ -32,21 +32,16 @@ from refm_opt.retarget.copy_init import copy_retarget
 from refm_opt.rig import Rig, RigPair, prepare_pair
 from refm_opt.retarget.ik_init import ik_retarget
 from refm_opt.skeleton import Motion, check_fps
+from refm_opt.stages import StageRegistry
 from refm_opt.solver import SolverConfig
 
 log = logging.getLogger(__name__)
 OUTPUT_SUFFIXES = (".bvh", ".glb", ".fbx")
 
-# name -> function(pair, canonical source motion) -> motion on the target skeleton
-INITIALISERS: dict[str, Callable[[RigPair, Motion], Motion]] = {
-    "copy": lambda pair, m: copy_retarget(pair, m),
-    "ik": lambda pair, m: ik_retarget(pair, m),
-}
-# name -> function(pair, initial target motion, options) -> (refined motion, report dict)
-REFINERS: dict[str, Callable[[RigPair, Motion, "RetargetOptions"], tuple[Motion, dict]]] = {
-    "none": lambda pair, m, options: (m, {}),
-    "direct": lambda pair, m, options: refine_direct(pair, m, _energy_config(options), direct_config(options.steps, options.mask)),
-}
+# (pair, canonical source motion, options) -> motion on the target skeleton
+INITIALISERS: StageRegistry[Callable[[RigPair, Motion, "RetargetOptions"], Motion]] = StageRegistry("--init")
+# (pair, initial target motion, options) -> (refined motion, report dict)
+REFINERS: StageRegistry[Callable[[RigPair, Motion, "RetargetOptions"], tuple[Motion, dict]]] = StageRegistry("--refine")
 
 
 @dataclass
@@ -74,6 +69,26 @@ class RetargetOptions:
 
 def _energy_config(options: RetargetOptions) -> EnergyConfig:
     return EnergyConfig() if options.energy_config is None else read_energy_config(options.energy_config)
+
+
+@INITIALISERS.register("copy")
+def _copy(pair: RigPair, source: Motion, options: RetargetOptions) -> Motion:
+    return copy_retarget(pair, source)
+
+
+@INITIALISERS.register("ik")
+def _ik(pair: RigPair, source: Motion, options: RetargetOptions) -> Motion:
+    return ik_retarget(pair, source)
+
+
+@REFINERS.register("none")
+def _no_refinement(pair: RigPair, initial: Motion, options: RetargetOptions) -> tuple[Motion, dict]:
+    return initial, {}
+
+
+@REFINERS.register("direct")
+def _direct(pair: RigPair, initial: Motion, options: RetargetOptions) -> tuple[Motion, dict]:
+    return refine_direct(pair, initial, _energy_config(options), direct_config(options.steps, options.mask))
 
 
 @dataclass(frozen=True)
@@ -139,10 +154,7 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
     package's ``metrics.init`` and ``metrics.final``.
     """
     t0 = time.perf_counter()
-    if options.init not in INITIALISERS:
-        raise InputError(f"unknown --init {options.init!r}; known: {', '.join(INITIALISERS)}")
-    if options.refine not in REFINERS:
-        raise InputError(f"unknown --refine {options.refine!r}; known: {', '.join(REFINERS)}")
+    initialise, refine = INITIALISERS[options.init], REFINERS[options.refine]  # unknown names: InputError
     motion = prepare_source(clip, options)
     source = Rig(clip.skeleton, map_rig(clip.skeleton, options.source_map, clip.path), None, motion, str(clip.path))
     tgt_rig = Rig(target.skeleton, map_rig(target.skeleton, options.target_map, target.path), target.character,
@@ -150,11 +162,11 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
     pair = prepare_pair(source, tgt_rig, options.source_base, options.target_base)
     t_prep = time.perf_counter()
     canon, yaw = canonicalise(source.skeleton, motion, source.mapping, pair.source_ref.forward_local)
-    init_motion = INITIALISERS[options.init](pair, canon)
+    init_motion = initialise(pair, canon, options)
     if not with_metrics:
         del canon  # only the metrics read the canonical source again (memory on long clips)
     t_init = time.perf_counter()
-    refined, refine_report = REFINERS[options.refine](pair, init_motion, options)
+    refined, refine_report = refine(pair, init_motion, options)
     t_refine = time.perf_counter()
     out = decanonicalise(refined, yaw)
     report = {
