@@ -14,7 +14,7 @@ import sys
 from importlib import resources
 from pathlib import Path
 
-from refm_opt.errors import InputError
+from refm_opt.errors import InputError, NoAnimationError
 from refm_opt.io.bvh_positions import POSITION_CONVENTIONS
 from refm_opt.skeleton import MAX_FPS, check_fps
 
@@ -91,9 +91,8 @@ def cmd_info(args: argparse.Namespace) -> int:
     clip, target = None, None
     try:
         clip = load_clip(path, args.units, bvh_positions=args.bvh_positions)
-    except InputError as exc:
-        if path.suffix.lower() == ".bvh" or "no animation" not in exc.detail:
-            raise
+    except NoAnimationError:
+        pass  # a character or a bare skeleton: read as a target below
     if path.suffix.lower() in (".glb", ".gltf", ".fbx"):
         try:
             target = load_target(path)
@@ -156,9 +155,8 @@ def _load_skeleton(path: Path, units: str, bvh_positions: str = "auto"):
 
     try:
         return load_clip(path, units, bvh_positions=bvh_positions).skeleton
-    except InputError as exc:
-        if path.suffix.lower() == ".bvh" or "no animation" not in exc.detail:
-            raise
+    except NoAnimationError:
+        pass  # a character or a bare skeleton: read as a target below
     return load_target(path).skeleton
 
 

@@ -36,4 +36,12 @@ class InputError(ValueError):
         """The same error attributed to ``path`` (when it was raised without one)."""
         if self.path is not None:
             return self
-        return InputError(self.detail, path, self.where)
+        return type(self)(self.detail, path, self.where)
+
+
+class NoAnimationError(InputError):
+    """A readable file that holds no animation (a character or a bare skeleton), where a clip was asked for."""
+
+
+class NoSkinnedMeshError(InputError):
+    """A readable glTF file that holds no skinned mesh (a skeleton or a clip), where a character was asked for."""

@@ -28,7 +28,7 @@ import numpy as np
 import pygltflib
 
 from refm_opt import quaternion as quat
-from refm_opt.errors import InputError
+from refm_opt.errors import InputError, NoAnimationError, NoSkinnedMeshError
 from refm_opt.io.bind_pose import decompose_matrices, local_from_world
 from refm_opt.io.gltf_buffers import (
     BufferReader,
@@ -294,7 +294,7 @@ def read_gltf_character(path: str | Path) -> Character:
                 jl, wl = rigid_binding(pos.shape[0], node_joint)
             merged.add(pos, tris, *mesh_skin(jl, wl, node_joint, skeleton.names[node_joint], what, path))
     if not skinned_any:
-        raise InputError("the file has no skinned mesh (a character needs a skin)", path)
+        raise NoSkinnedMeshError("the file has no skinned mesh (a character needs a skin)", path)
     return merged.character(path.stem, skeleton)
 
 
@@ -361,7 +361,7 @@ def read_gltf_motion(
     reader = BufferReader(doc, path)
     rig = _rig(doc, reader, _primary_skin(doc, reader))
     if not doc.animations:
-        raise InputError("the file has no animation", path)
+        raise NoAnimationError("the file has no animation", path)
     if isinstance(animation, str) and not animation.isdigit():
         names = [a.name for a in doc.animations]
         if animation not in names:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from refm_opt.errors import InputError
+from refm_opt.errors import InputError, NoAnimationError, NoSkinnedMeshError
 from refm_opt.io.bvh import read_bvh
 from refm_opt.io.bvh_positions import PositionChoice
 from refm_opt.io.fbx_read import read_fbx
@@ -72,7 +72,7 @@ def load_clip(
         if suffix == ".fbx":
             fbx = read_fbx(path, animation, fps, with_mesh=False)
             if fbx.motion is None:
-                raise InputError("the file has no animation", path)
+                raise NoAnimationError("the file has no animation", path)
             return LoadedClip(path, fbx.skeleton, fbx.motion, unit=unit_name(fbx.unit_m))
         rig, motion = read_gltf_motion(path, animation, fps)
         return LoadedClip(path, rig.skeleton, motion)
@@ -93,9 +93,7 @@ def load_target(path: str | Path, units: str | float = "auto", bvh_positions: st
             return LoadedTarget(path, fbx.skeleton, fbx.character)
         try:
             character = read_gltf_character(path)
-        except InputError as exc:
-            if "no skinned mesh" not in exc.detail:
-                raise
+        except NoSkinnedMeshError:
             rig = read_gltf_skeleton(path)
             return LoadedTarget(path, rig.skeleton)
         return LoadedTarget(path, character.skeleton, character)
