@@ -79,17 +79,17 @@ def main(argv: list[str] | None = None) -> None:
         for formulation, sem_switch in variants:
             energy = EnergyConfig() if sem_switch == "on" else replace(EnergyConfig(), sem=0.0)
             sem, _ = semantic_model(pair, result.motion, energy)
-            config = replace(base, pen=replace(base.pen, formulation=formulation), mask=args.mask)
+            config = replace(base, energy=energy, pen=replace(base.pen, formulation=formulation), mask=args.mask)
             t = time.perf_counter()
             term = pen_term_for(pair.target.character, pair.target.mapping, config.pen)
             term_build = time.perf_counter() - t
             t = time.perf_counter()
-            problem = direct_problem(pair, motion, energy, config, term, sem, source_part[2])
+            problem = direct_problem(pair, motion, config, term, sem, source_part[2])
             build = time.perf_counter() - t
             warmup = None
             if not args.no_warmup and (formulation, sem_switch) not in warmed:  # untimed: one-time set-up
                 warmed.add((formulation, sem_switch))
-                warmup = solve(direct_problem(pair, motion, energy, config, term, sem, source_part[2]),
+                warmup = solve(direct_problem(pair, motion, config, term, sem, source_part[2]),
                                direction_provider(motion, config), config.solver).timings_s["total"]
             n0 = getattr(term, "neighbour_time_s", 0.0)
             s0 = getattr(problem.semantic, "seconds", 0.0)
@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> None:
             for k in ("pen", "pen_strict", "curv", "foot_skate", "sem_sim"):
                 row[k] = [before[k], after[k]]
             if n < args.converged:
-                ref = solve_converged(direct_problem(pair, motion, energy, config, term, sem, source_part[2]),
+                ref = solve_converged(direct_problem(pair, motion, config, term, sem, source_part[2]),
                                       direction_provider(motion, config))
                 row["converged_energy"] = ref.energy_history[-1]
                 row["converged_s"] = ref.timings_s["total"]

@@ -27,6 +27,7 @@ from evaluation.motion_metrics import curvature, foot_skating
 from refm_opt.io.atomic import atomic_write_text
 from refm_opt.errors import InputError
 from refm_opt.io.loaders import load_clip, load_target
+from refm_opt.config import RetargetConfig
 from refm_opt.pipeline import RetargetOptions, retarget
 
 METRICS = ("pen", "pen_strict", "rest_pen", "rest_pen_strict", "curv", "foot_skate", "floor_pen", "sem_sim", "mse", "time_s")
@@ -51,7 +52,8 @@ def method_options(method: str, frames: str | None = None, fps: float | None = N
     """``RetargetOptions`` of a method name ``init[+refine][@mask]``, e.g. ``copy``, ``ik+direct``, ``copy+direct@all``."""
     spec, _, mask = method.partition("@")
     init, _, refine = spec.partition("+")
-    return RetargetOptions(init=init, refine=refine or "none", frames=frames, fps=fps, mask=mask or RetargetOptions.mask)
+    return RetargetOptions(init=init, refine=refine or "none", frames=frames, fps=fps,
+                           config=RetargetConfig().with_overrides(mask=mask or None))
 
 
 def retarget_pair(clip, target, method: str, fps: float | None, max_frames: int | None):

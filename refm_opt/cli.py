@@ -44,11 +44,14 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target-base", default="auto", choices=("auto", "rest", "first"),
                    help="pose the target's T-pose reference is built from (default auto)")
     p.add_argument("--animation", default="0", help="glTF or FBX source: animation (FBX: take) index or name")
-    p.add_argument("--steps", type=int, default=SolverConfig.steps,
-                   help=f"--refine direct: at most K solver steps (default {SolverConfig.steps})")
-    p.add_argument("--mask", default=DirectConfig.mask, choices=MASKS,
-                   help=f"--refine direct: the joints it may change (default {DirectConfig.mask}: arm and leg chains)")
-    p.add_argument("--config", dest="energy_config", metavar="FILE", help="--refine direct: TOML energy weights")
+    p.add_argument("--steps", type=int,
+                   help=f"--refine direct: at most K solver steps (default {SolverConfig.steps}; overrides --config)")
+    p.add_argument("--mask", choices=MASKS,
+                   help=f"--refine direct: the joints it may change (default {DirectConfig.mask}: arm and leg chains; "
+                        "overrides --config)")
+    p.add_argument("--config", metavar="FILE",
+                   help="TOML settings ([init.ik], [refine], [refine.solver], [refine.energy], [refine.pen]; an "
+                        "[energy] table of weights as before); see refm_opt/config.py")
 
 
 def add_bvh_positions_option(p: argparse.ArgumentParser, flag: str, what: str) -> None:
@@ -59,7 +62,11 @@ def add_bvh_positions_option(p: argparse.ArgumentParser, flag: str, what: str) -
 
 
 def _options(args: argparse.Namespace):
+    from refm_opt.config import RetargetConfig
+    from refm_opt.io.config_file import read_retarget_config
     from refm_opt.pipeline import RetargetOptions
+
+    config = RetargetConfig() if args.config is None else read_retarget_config(args.config)
 
     return RetargetOptions(
         init=args.init, refine=args.refine, fps=None if args.fps is None else check_fps(args.fps, where="--fps"),
@@ -67,7 +74,7 @@ def _options(args: argparse.Namespace):
         target_map=args.target_map, source_units=args.source_units, target_units=args.target_units,
         source_base=args.source_base, target_base=args.target_base, animation=args.animation,
         source_bvh_positions=args.bvh_positions, target_bvh_positions=args.target_bvh_positions,
-        steps=args.steps, mask=args.mask, energy_config=args.energy_config,
+        config=config.with_overrides(args.steps, args.mask),
     )
 
 

@@ -10,30 +10,28 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 from refm_opt.canonical import topology
+from refm_opt.config import SCHEMA_VERSION, RetargetConfig
 from refm_opt.canonicaliser import canonicalise, decanonicalise
-from refm_opt.energy.config import EnergyConfig
 from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_write_all, atomic_write_bytes
 from refm_opt.io.bvh import bvh_bytes
-from refm_opt.io.config_file import read_energy_config
 from refm_opt.io.fbx_write import fbx_bytes
 from refm_opt.io.gltf_write import glb_bytes
 from refm_opt.io.loaders import LoadedClip, LoadedTarget, load_clip, load_target
 from refm_opt.mapping.rig_mapping import map_rig
 from refm_opt.plugins import ReportContext, registry
 from refm_opt.resample import parse_frame_range, resample
-from refm_opt.refine_direct import DirectConfig, direct_config, refine_direct
+from refm_opt.refine_direct import refine_direct
 from refm_opt.retarget.copy_init import copy_retarget
 from refm_opt.rig import Rig, RigPair, prepare_pair
 from refm_opt.retarget.ik_init import ik_retarget
 from refm_opt.skeleton import Motion, check_fps
 from refm_opt.stages import StageRegistry
-from refm_opt.solver import SolverConfig
 
 log = logging.getLogger(__name__)
 OUTPUT_SUFFIXES = (".bvh", ".glb", ".fbx")
@@ -61,14 +59,12 @@ class RetargetOptions:
     animation: int | str = 0
     source_bvh_positions: str = "auto"
     target_bvh_positions: str = "auto"
-    steps: int = SolverConfig.steps
-    mask: str = DirectConfig.mask
-    energy_config: str | Path | None = None
-    extra: dict = field(default_factory=dict)
+    config: RetargetConfig = RetargetConfig()  # every setting of the methods (``refm_opt.config``)
 
-
-def _energy_config(options: RetargetOptions) -> EnergyConfig:
-    return EnergyConfig() if options.energy_config is None else read_energy_config(options.energy_config)
+    @property
+    def mask(self) -> str:
+        """The editable joints of a refinement (``config.refine.mask``)."""
+        return self.config.refine.mask
 
 
 @INITIALISERS.register("copy")
@@ -78,7 +74,7 @@ def _copy(pair: RigPair, source: Motion, options: RetargetOptions) -> Motion:
 
 @INITIALISERS.register("ik")
 def _ik(pair: RigPair, source: Motion, options: RetargetOptions) -> Motion:
-    return ik_retarget(pair, source)
+    return ik_retarget(pair, source, options.config.init.ik)
 
 
 @REFINERS.register("none")
@@ -88,7 +84,7 @@ def _no_refinement(pair: RigPair, initial: Motion, options: RetargetOptions) -> 
 
 @REFINERS.register("direct")
 def _direct(pair: RigPair, initial: Motion, options: RetargetOptions) -> tuple[Motion, dict]:
-    return refine_direct(pair, initial, _energy_config(options), direct_config(options.steps, options.mask))
+    return refine_direct(pair, initial, options.config.refine)
 
 
 @dataclass(frozen=True)
@@ -172,8 +168,10 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
     report = {
         "source": str(clip.path),
         "target": str(target.path),
+        "schema_version": SCHEMA_VERSION,
         "init": options.init,
         "refine": options.refine,
+        "config": options.config.report(),
         "frames": out.num_frames,
         "fps": out.fps,
         "heading_deg": float(yaw * 180.0 / 3.141592653589793),

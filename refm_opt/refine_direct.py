@@ -75,9 +75,10 @@ PARALLEL_WINDOWS = 24  # solve windows in worker processes from this many window
 
 @dataclass(frozen=True)
 class DirectConfig:
-    """Settings of the direct refinement besides the energy weights (``mask``: the editable joints,
-    ``energy.problem.MASKS``, checked here once)."""
+    """Settings of the direct refinement: the energy weights, the solver, E_pen, the editable joints
+    (``mask``, one of ``energy.problem.MASKS``, checked here once) and the windows."""
 
+    energy: EnergyConfig = EnergyConfig()
     solver: SolverConfig = SolverConfig(normalise="max")
     mask: str = "core22_limbs"
     pen: PenConfig = PenConfig()
@@ -131,7 +132,7 @@ def semantic_model(pair: RigPair, motion: Motion, energy: EnergyConfig):
     return model, f"on: {model.name}"
 
 
-def direct_problem(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term,
+def direct_problem(pair: RigPair, motion: Motion, config: DirectConfig, term,
                    sem=None, source: Motion | None = None) -> EnergyProblem:
     """The energy of ``motion`` on the target, weights in natural units (``energy.problem``).
 
@@ -142,7 +143,7 @@ def direct_problem(pair: RigPair, motion: Motion, energy: EnergyConfig, config: 
     if sem is not None:
         semantic = sem.embedding_function(tgt.skeleton, tgt.mapping, motion.num_frames, motion.fps)
         sem_target = sem.embed(pair.source.skeleton, pair.source.mapping, source).T
-    return EnergyProblem(tgt.skeleton, tgt.mapping, motion, energy, config.mask, term, config.pen.stride(motion.fps),
+    return EnergyProblem(tgt.skeleton, tgt.mapping, motion, config.energy, config.mask, term, config.pen.stride(motion.fps),
                          semantic, sem_target)
 
 
@@ -151,12 +152,12 @@ def direction_provider(motion: Motion, config: DirectConfig):
     return SmoothedGradient(config.temporal_sigma_s * motion.fps)
 
 
-def _solve_window(pair: RigPair, motion: Motion, energy: EnergyConfig, config: DirectConfig, term, sem, source):
-    problem = direct_problem(pair, motion, energy, config, term, sem, source)
+def _solve_window(pair: RigPair, motion: Motion, config: DirectConfig, term, sem, source):
+    problem = direct_problem(pair, motion, config, term, sem, source)
     return solve(problem, direction_provider(motion, config), config.solver)
 
 
-def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, energy: EnergyConfig, config: DirectConfig,
+def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, config: DirectConfig,
                    term, sem) -> tuple[np.ndarray, list, list[tuple[int, int]]]:
     """Refined rotations (T, J, 4) of ``motion`` by overlapping windows, the solver results and the windows."""
     T = motion.num_frames
@@ -172,7 +173,7 @@ def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, energy:
 
         bar = tqdm(total=len(windows), desc="refine direct", unit="window", leave=False)
     try:
-        for k, res in enumerate(_window_results(pair, motion, source, energy, config, term, sem, windows)):
+        for k, res in enumerate(_window_results(pair, motion, source, config, term, sem, windows)):
             a, b = windows[k]
             if bar is not None:
                 bar.update(1)
@@ -201,19 +202,19 @@ def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, energy:
     return rot, results, windows
 
 
-def _window_results(pair: RigPair, motion: Motion, source: Motion | None, energy: EnergyConfig, config: DirectConfig,
+def _window_results(pair: RigPair, motion: Motion, source: Motion | None, config: DirectConfig,
                     term, sem, windows: list[tuple[int, int]]):
     """The solver result of every window, in order: in this process, or by worker processes (module notes)."""
     part = lambda m, a, b: None if m is None else m.frames(a, b)  # noqa: E731
     jobs = _worker_count(config, len(windows))
     if jobs <= 1:
         for a, b in windows:
-            yield _solve_window(pair, motion.frames(a, b), energy, config, term, sem, part(source, a, b))
+            yield _solve_window(pair, motion.frames(a, b), config, term, sem, part(source, a, b))
         return
     bare = replace(pair, source=replace(pair.source, motion=None), target=replace(pair.target, motion=None))
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_start,
-                             initargs=(bare, energy, config, sem is not None)) as pool:
+                             initargs=(bare, config, sem is not None)) as pool:
         futures = [pool.submit(_worker_solve, motion.frames(a, b), part(source, a, b)) for a, b in windows]
         for f in futures:
             yield f.result()
@@ -228,21 +229,21 @@ def _worker_count(config: DirectConfig, num_windows: int) -> int:
 _WORKER: dict = {}  # a worker process's rig pair, energy, config, E_pen term and semantic model
 
 
-def _worker_start(pair: RigPair, energy: EnergyConfig, config: DirectConfig, with_sem: bool) -> None:
+def _worker_start(pair: RigPair, config: DirectConfig, with_sem: bool) -> None:
     exit_with_parent()
     os.environ["OMP_NUM_THREADS"] = "1"  # before torch loads with the semantic model: one core per worker
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
     config = replace(config, pen=replace(config.pen, worker=False))
-    term = pen_term_for(pair.target.character, pair.target.mapping, config.pen) if energy.pen > 0 else None
+    term = pen_term_for(pair.target.character, pair.target.mapping, config.pen) if config.energy.pen > 0 else None
     sem = registry().semantic_model() if with_sem else None
-    _WORKER.update(pair=pair, energy=energy, config=config, term=term, sem=sem)
+    _WORKER.update(pair=pair, config=config, term=term, sem=sem)
 
 
 def _worker_solve(part: Motion, source: Motion | None):
     w = _WORKER
-    return _solve_window(w["pair"], part, w["energy"], w["config"], w["term"], w["sem"], source)
+    return _solve_window(w["pair"], part, w["config"], w["term"], w["sem"], source)
 
 
 def _carry_back(initial: Motion, low_initial: np.ndarray, low_refined: np.ndarray, low_fps: float) -> np.ndarray:
@@ -256,8 +257,7 @@ def _carry_back(initial: Motion, low_initial: np.ndarray, low_refined: np.ndarra
     return rot
 
 
-def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = None,
-                  config: DirectConfig | None = None) -> tuple[Motion, dict]:
+def refine_direct(pair: RigPair, motion: Motion, config: DirectConfig | None = None) -> tuple[Motion, dict]:
     """Refine ``motion`` (on the target skeleton) by the direct solver; returns it and the report's ``energy``.
 
     Returns
@@ -268,8 +268,8 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
               five are lists with one entry per window.
     """
     t0 = time.perf_counter()
-    energy = energy or EnergyConfig()
     config = config or DirectConfig()
+    energy = config.energy
     rate = config.solve_fps if motion.fps > config.solve_fps + 1e-9 else None
     solve_frames = motion.num_frames if rate is None else resampled_length(motion.num_frames, motion.fps, rate)
     in_process = _worker_count(config, len(_windows(solve_frames, config.window_frames, config.overlap_frames))) == 1
@@ -281,12 +281,12 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
     if rate is not None:
         low = resample(motion, rate)
         low_source = None if source is None else resample(source, rate)
-        low_rot, results, windows = _solve_windows(pair, low, low_source, energy, config, term, sem)
+        low_rot, results, windows = _solve_windows(pair, low, low_source, config, term, sem)
         del low_source
         rot = _carry_back(motion, low.rotations, low_rot, rate)
         solve_fps = rate
     else:
-        rot, results, windows = _solve_windows(pair, motion, source, energy, config, term, sem)
+        rot, results, windows = _solve_windows(pair, motion, source, config, term, sem)
         solve_fps = motion.fps
     out = Motion(rot, motion.root_translation, motion.fps, motion.joint_translations)
     per_window = [{"history": r.energy_history, "terms": {"initial": r.term_history[0], "final": r.term_history[-1]},
@@ -305,9 +305,3 @@ def refine_direct(pair: RigPair, motion: Motion, energy: EnergyConfig | None = N
                       "energy_evaluations": sum(r.timings_s["energy_evaluations"] for r in results)},
     })
     return out, {"energy": report}
-
-
-def direct_config(steps: int = SolverConfig.steps, mask: str = DirectConfig.mask) -> DirectConfig:
-    """The default ``DirectConfig`` with at most ``steps`` solver steps on the editable joints of ``mask`` (``energy.problem.MASKS``)."""
-    base = DirectConfig()
-    return replace(base, solver=replace(base.solver, steps=steps), mask=mask)

@@ -8,7 +8,7 @@ from refm_opt.energy.config import EnergyConfig
 from refm_opt.energy.energy import build_energy
 from refm_opt.energy.terms import clip_matrix, init_numpy, kappa_numpy, smooth_numpy
 from refm_opt.errors import InputError
-from refm_opt.io.config_file import read_energy_config
+from refm_opt.io.config_file import read_retarget_config
 from refm_opt.mapping.rig_mapping import map_rig
 
 
@@ -78,8 +78,8 @@ def test_short_clips_have_no_smoothness_or_curvature(setup):
 def test_config_from_toml(tmp_path):
     p = tmp_path / "c.toml"
     p.write_text("[energy]\npen = 1.5\nsmo = 0\n")
-    cfg = read_energy_config(p)
+    cfg = read_retarget_config(p).refine.energy
     assert cfg.pen == 1.5 and cfg.smo == 0.0 and cfg.init == 0.1
     p.write_text("[energy]\npenalty = 1\n")
     with pytest.raises(InputError, match="unknown energy key"):
-        read_energy_config(p)
+        read_retarget_config(p)

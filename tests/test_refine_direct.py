@@ -11,7 +11,7 @@ from refm_opt.cli import main
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.energy.config import PenConfig
 from refm_opt.errors import InputError
-from refm_opt.refine_direct import DirectConfig, _windows, direct_config, refine_direct
+from refm_opt.refine_direct import DirectConfig, _windows, refine_direct
 from refm_opt.skeleton import Motion
 from refm_opt.energy.problem import editable_joints
 from refm_opt.solver import SolverConfig
@@ -153,10 +153,10 @@ def test_mask_all_moves_a_chin_out_of_the_chest(demo_clip, demo_target):
     before = metric.evaluate(bent).pen_strict
     neck = result.pair.target.mapping.rig_index("Neck")
     energy = EnergyConfig(sem=0.0)  # the demo source's encoder embedding is not what this test is about
-    limbs, report = refine_direct(result.pair, bent, energy, direct_config(mask="core22_limbs"))
+    limbs, report = refine_direct(result.pair, bent, DirectConfig(energy=energy, mask="core22_limbs"))
     assert report["energy"]["mask"] == "core22_limbs"
     assert np.array_equal(limbs.rotations[:, neck], bent.rotations[:, neck])
-    every, report = refine_direct(result.pair, bent, energy, direct_config(mask="all"))
+    every, report = refine_direct(result.pair, bent, DirectConfig(energy=energy, mask="all"))
     assert report["energy"]["mask"] == "all" and report["energy"]["steps_accepted"] >= 1
     assert not np.array_equal(every.rotations[:, neck], bent.rotations[:, neck])
     after_limbs, after_all = metric.evaluate(limbs).pen_strict, metric.evaluate(every).pen_strict
@@ -171,7 +171,7 @@ def test_cli_mask_choices(tmp_path, demo_paths, capsys):
         main(["retarget", str(clip), "--target", str(character), "-o", str(out), "--refine", "direct", "--mask", "arms"])
     assert "--mask" in capsys.readouterr().err and not out.exists()
     with pytest.raises(InputError, match="mask"):
-        direct_config(mask="arms")
+        DirectConfig(mask="arms")
 
 
 def test_windows_in_worker_processes_give_the_same_motion(copied, monkeypatch):

@@ -1,9 +1,8 @@
-"""Energy configuration: the report's weights as defaults, loadable from TOML."""
+"""Energy configuration: the report's weights as defaults (read from TOML by ``refm_opt.io.config_file``)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from pathlib import Path
 
 from refm_opt.errors import InputError
 
@@ -26,17 +25,11 @@ class EnergyConfig:
     dt: float = 1.0 / 60.0
     eps: float = 1e-8
 
-    @classmethod
-    def from_mapping(cls, data: dict, path: str | Path | None = None) -> "EnergyConfig":
-        """The config of ``data`` (key -> non-negative number; others default); unknown keys are errors
-        naming ``path`` (the file ``data`` came from, see ``refm_opt.io.config_file``) and the key."""
-        known = {f.name for f in fields(cls)}
-        for key, value in data.items():
-            if key not in known:
-                raise InputError(f"unknown energy key {key!r}; known: {sorted(known)}", path, f"key {key!r}")
-            if not isinstance(value, (int, float)) or value < 0:
-                raise InputError(f"{key} must be a non-negative number, got {value!r}", path, f"key {key!r}")
-        return cls(**{k: float(v) for k, v in data.items()})
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not value >= 0:
+                raise InputError(f"{f.name} must be a non-negative number, got {value!r}")
 
 
 PEN_FORMULATIONS = ("vertices", "spheres")
@@ -56,6 +49,8 @@ class PenConfig:
             raise InputError(f"unknown E_pen formulation {self.formulation!r}; known: {', '.join(PEN_FORMULATIONS)}")
         if not self.rate > 0:
             raise InputError(f"the E_pen rate must be positive, got {self.rate!r}")
+        if len(self.samples) != 2 or min(self.samples) < 1:
+            raise InputError(f"samples must be two positive counts (queries, reference pool), got {self.samples!r}")
 
     def stride(self, fps: float) -> int:
         """E_pen samples every ``stride``-th frame of a clip at ``fps``: ``round(fps / rate)``, at least 1."""

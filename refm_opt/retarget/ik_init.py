@@ -58,6 +58,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
 
 from refm_opt import quaternion as quat
+from refm_opt.errors import InputError
 from refm_opt.kinematics import forward_kinematics, local_from_world, motion_world
 from refm_opt.retarget.contacts import ContactConfig, clean_runs, detect_contacts, pin_offsets
 from refm_opt.cuts import CUT_SPEED, cut_steps, rest_leg_length
@@ -85,6 +86,11 @@ class IKOptions:
     contact: ContactConfig = field(default_factory=ContactConfig)
     relation_radius: tuple[float, float] = (0.05, 0.12)  # x hips height: full weight within, none beyond
     cut_speed: float = CUT_SPEED  # leg lengths per second: a faster root step is a cut (``cuts``; see notes)
+
+    def __post_init__(self) -> None:
+        if len(self.relation_radius) != 2 or not 0 <= self.relation_radius[0] <= self.relation_radius[1]:
+            raise InputError(f"relation_radius must be two fractions (full, none) with full <= none, "
+                             f"got {self.relation_radius!r}")
 
 
 def _chain(mapping, names: tuple[str, str, str]) -> Chain | None:
