@@ -16,6 +16,7 @@ from pathlib import Path
 
 from refm_opt.errors import InputError, NoAnimationError
 from refm_opt.io.bvh_positions import POSITION_CONVENTIONS
+from refm_opt.progress import progress_bar, set_quiet
 from refm_opt.skeleton import MAX_FPS, check_fps
 
 log = logging.getLogger("refm")
@@ -250,8 +251,6 @@ def _mpfb2_dir(arg: str | None) -> Path:
 
 
 def cmd_characters(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from refm_opt.characters.mpfb2 import PRESETS, preset_character
     from refm_opt.io.gltf_write import write_glb
 
@@ -267,7 +266,7 @@ def cmd_characters(args: argparse.Namespace) -> int:
         raise InputError(f"unknown preset {unknown[0]!r}; known: {', '.join(PRESETS)}")
     mpfb2 = _mpfb2_dir(args.data)
     out = Path(args.output)
-    for name in tqdm(names, desc="characters", unit="char", disable=len(names) == 1):
+    for name in progress_bar(iterable=names, desc="characters", unit="char", disable=len(names) == 1):
         ch = preset_character(mpfb2, name)
         path = out / f"{name}.glb"
         write_glb(path, ch.skeleton, ch)
@@ -277,7 +276,10 @@ def cmd_characters(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="refm", description="ReFM motion retargeting toolkit")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="log the stages, their timings and choices (mapping, reference pose, solver); -vv: each "
+                             "solver step")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("retarget", help="retarget a clip onto a character")
@@ -331,7 +333,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``refm`` console script; returns the exit status."""
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
+    level = logging.WARNING if not args.verbose else logging.INFO if args.verbose == 1 else logging.DEBUG
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    set_quiet(args.quiet)
     try:
         return args.func(args)
     except InputError as exc:

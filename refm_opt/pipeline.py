@@ -143,6 +143,19 @@ def prepare_source(clip: LoadedClip, options: RetargetOptions) -> Motion:
     return motion
 
 
+def _log_preparation(clip: LoadedClip, target: LoadedTarget, motion: Motion, pair: RigPair, seconds: float) -> None:
+    """``-v``: what was read and chosen before the initialisation (mapping, position convention, reference pose)."""
+    for side, loaded, rig, ref in (("source", clip, pair.source, pair.source_ref),
+                                   ("target", target, pair.target, pair.target_ref)):
+        m = rig.mapping
+        log.info("%s %s: %d joints, mapping %s (%d canonical joints mapped, %d missing, %d extra), reference pose "
+                 "from %s, hips %.3f m above the feet", side, loaded.path, rig.skeleton.num_joints, m.scheme,
+                 int((m.to_rig >= 0).sum()), len(m.missing), len(m.extra), ref.base, ref.hips_height)
+        if loaded.bvh_positions is not None:
+            log.info("%s BVH positions: %s", side, loaded.bvh_positions.reason)
+    log.info("source clip: %d frames at %g fps; prepared in %.2f s", motion.num_frames, motion.fps, seconds)
+
+
 def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, with_metrics: bool = False) -> RetargetResult:
     """Retarget a loaded clip onto a loaded target; the report carries timings and the mapping.
 
@@ -157,13 +170,17 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
                   target.motion, str(target.path))
     pair = prepare_pair(source, tgt_rig, options.source_base, options.target_base)
     t_prep = time.perf_counter()
+    _log_preparation(clip, target, motion, pair, t_prep - t0)
     canon, yaw = canonicalise(source.skeleton, motion, source.mapping, pair.source_ref.forward_local)
     init_motion = initialise(pair, canon, options)
     if not with_metrics:
         del canon  # only the metrics read the canonical source again (memory on long clips)
     t_init = time.perf_counter()
+    log.info("init %s: %d frames, heading %.1f deg, %.2f s", options.init, init_motion.num_frames,
+             yaw * 180.0 / 3.141592653589793, t_init - t_prep)
     refined, refine_report = refine(pair, init_motion, options)
     t_refine = time.perf_counter()
+    log.info("refine %s: %.2f s", options.refine, t_refine - t_init)
     out = decanonicalise(refined, yaw)
     report = {
         "source": str(clip.path),

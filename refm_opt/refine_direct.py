@@ -47,6 +47,7 @@ of a 120 fps clip. Joints the solve did not change stay bit-identical.
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import time
@@ -63,12 +64,14 @@ from refm_opt.energy.pen_terms import pen_term_for
 from refm_opt.errors import InputError
 from refm_opt.plugins import registry
 from refm_opt.processes import exit_with_parent
+from refm_opt.progress import progress_bar
 from refm_opt.resample import resample, resampled_length, slerp_frames
 from refm_opt.rig import RigPair
 from refm_opt.skeleton import Motion
 from refm_opt.energy.problem import MASKS, EnergyProblem
 from refm_opt.solver import SolverConfig, StepContext, solve
 
+log = logging.getLogger(__name__)
 PROGRESS_WINDOWS = 10  # show a progress bar from this many windows on
 PARALLEL_WINDOWS = 24  # solve windows in worker processes from this many windows on (worth their start-up)
 
@@ -169,9 +172,7 @@ def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, config:
     changed = np.zeros(motion.rotations.shape[1], bool)  # the joints a window changed: only they are blended
     bar = None
     if len(windows) >= PROGRESS_WINDOWS:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(windows), desc="refine direct", unit="window", leave=False)
+        bar = progress_bar(total=len(windows), desc="refine direct", unit="window", leave=False)
     try:
         for k, res in enumerate(_window_results(pair, motion, source, config, term, sem, windows)):
             a, b = windows[k]
@@ -289,6 +290,9 @@ def refine_direct(pair: RigPair, motion: Motion, config: DirectConfig | None = N
         rot, results, windows = _solve_windows(pair, motion, source, config, term, sem)
         solve_fps = motion.fps
     out = Motion(rot, motion.root_translation, motion.fps, motion.joint_translations)
+    log.info("direct: %d window(s) at %g fps, mask %s, E_pen %s, E_sem %s; %d steps accepted in all, stops %s",
+             len(results), solve_fps, config.mask, config.pen.formulation if with_pen else "off", sem_note,
+             sum(r.steps_accepted for r in results), sorted({r.stop_reason for r in results}))
     per_window = [{"history": r.energy_history, "terms": {"initial": r.term_history[0], "final": r.term_history[-1]},
                    "steps_accepted": r.steps_accepted, "step_sizes": r.step_sizes, "stop_reason": r.stop_reason}
                   for r in results]

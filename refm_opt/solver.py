@@ -148,6 +148,8 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
         accepted.append(a)
     m0 = problem.initial
     motion = Motion(rot, m0.root_translation, m0.fps, m0.joint_translations)
+    log.debug("solve %d frames: steps %s, energy %.6g -> %.6g, %s, %d evaluations, %.3f s", m0.num_frames,
+              accepted, energies[0], energies[-1], reason, n_evals, time.perf_counter() - t0)
     return SolveResult(motion, energies, term_hist, accepted, reason,
                        {"total": time.perf_counter() - t0, "energy_evaluations": n_evals, "line_search": line_search})
 
