@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fixture_files import TEST_DATA
+
 os.environ.setdefault("OMP_NUM_THREADS", "2")
 os.environ.setdefault("MKL_NUM_THREADS", "2")
 
 REPO = Path(__file__).resolve().parent.parent
-TEST_DATA = Path(__file__).resolve().parent / "data"
 
 
 def shared_data_dir() -> Path | None:
@@ -67,7 +68,7 @@ def cmu131_path() -> Path:
 def capsules(demo_target):
     """A torso capsule with an arm capsule 10 cm into it, its mapping and a small vertex E_pen term."""
     from refm_opt.energy.vertex_term import VertexPenetrationTerm
-    from test_metrics import body_with_arm
+    from capsules import body_with_arm
 
     ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1)
     return ch, m, VertexPenetrationTerm(ch, m, n_query=60, n_reference=600)

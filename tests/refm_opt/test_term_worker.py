@@ -8,14 +8,14 @@ from refm_opt.skeleton import Motion
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.energy.problem import EnergyProblem
 from refm_opt.solver import solve
-from test_vertex_term import _poses
+from capsules import arm_poses
 
 pytestmark = pytest.mark.skipif(not fork_available(), reason="this platform cannot fork child processes")
 
 
 def test_worker_gives_the_terms_own_value_and_gradient(capsules):
     ch, m, term = capsules
-    rot, root = _poses(ch.skeleton, m, [0.0, 0.2, -0.2])
+    rot, root = arm_poses(ch.skeleton, m, [0.0, 0.2, -0.2])
     worker = TermWorker(term)
     try:
         for need_gradient in (True, False):
@@ -67,7 +67,7 @@ def test_an_error_in_the_child_reaches_the_caller_and_the_worker_goes_on():
 
 def test_a_closed_worker_restarts_on_the_next_request(capsules):
     ch, m, term = capsules
-    rot, root = _poses(ch.skeleton, m, [0.2])
+    rot, root = arm_poses(ch.skeleton, m, [0.2])
     worker = TermWorker(term)
     try:
         first = worker.value_and_gradient(rot, root)[0]

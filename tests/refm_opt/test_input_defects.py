@@ -10,7 +10,7 @@ import pytest
 from refm_opt.cli import main
 from refm_opt.errors import InputError
 from refm_opt.io.bvh import bvh_text, read_bvh
-from test_bvh import SMALL
+from bvh_samples import SMALL
 
 
 def _run(argv, capsys):

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from refm_opt.cli import main
-from test_bvh import SMALL
+from bvh_samples import SMALL
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:

@@ -8,7 +8,7 @@ from evaluation.pen_breakdown import hit_kind_counts, reachable_shares, report, 
 from evaluation.penetration import PenConfig, PenetrationMetric
 from refm_opt.body_regions import PARTS
 from refm_opt.skeleton import Character
-from test_metrics import body_with_arm, rest_frames
+from capsules import body_with_arm, rest_frames
 
 
 def test_kinds_add_up_to_standard_pen(demo_target):

@@ -13,8 +13,9 @@ from refm_opt.io.fbx_read import read_fbx
 from refm_opt.io.fbx_write import SETUP_HINT, blender_python, blender_works, fbx_bytes
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.kinematics import motion_world
+from fixture_files import TEST_DATA
 
-FIXTURES = Path(__file__).parent / "data" / "blender" / "fbx"
+FIXTURES = TEST_DATA / "blender" / "fbx"
 VARIANTS = {  # file -> (twin, declared metres per unit, leaf bones)
     "walk60_cm_yup.fbx": ("walk60_twin.glb", 0.01, False),
     "walk60_m_yup_leaf.fbx": ("walk60_twin.glb", 1.0, True),

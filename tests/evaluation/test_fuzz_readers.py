@@ -6,8 +6,9 @@ import pytest
 
 from evaluation.fuzz_readers import fuzz_reader
 from evaluation.fuzz_seeds import READERS, write_seed_files
+from fixture_files import TEST_DATA
 
-FBX_SEED = Path(__file__).parent / "data" / "blender" / "fbx" / "chain.fbx"
+FBX_SEED = TEST_DATA / "blender" / "fbx" / "chain.fbx"
 
 
 @pytest.mark.parametrize("name", sorted(READERS))

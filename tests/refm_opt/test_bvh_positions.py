@@ -6,6 +6,7 @@ import pytest
 from refm_opt.io.bvh import bvh_text, read_bvh, write_bvh
 from refm_opt.io.bvh_positions import choose_convention
 from refm_opt.kinematics import motion_world
+from fixture_files import TEST_DATA
 
 # A Blender-style file: the root OFFSET is the rest head (hips 78 cm above the feet), the channels the absolute
 # position (a crouch: hips at 65 cm, feet on the floor).
@@ -211,7 +212,7 @@ def test_shared_iclone_clips_keep_their_reading(shared_data):
     assert len(raised) <= 3, raised
 
 
-BLENDER = __import__("pathlib").Path(__file__).parent / "data" / "blender"
+BLENDER = TEST_DATA / "blender"
 
 
 def _world_by_name(clip):

@@ -104,7 +104,7 @@ def test_a_provider_that_needs_no_gradient_makes_the_loop_evaluate_none(noisy):
 
 def test_penetration_term_drives_the_solver(demo_target):
     from refm_opt.energy.vertex_term import VertexPenetrationTerm
-    from test_metrics import body_with_arm
+    from capsules import body_with_arm
 
     ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1)
     sk = ch.skeleton

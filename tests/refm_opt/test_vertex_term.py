@@ -6,34 +6,25 @@ import pytest
 from refm_opt import quaternion as quat
 from refm_opt.energy.vertex_term import VertexPenetrationTerm
 from refm_opt.energy.terms import clip_matrix
-from test_metrics import body_with_arm
-
-
-def _poses(sk, m, angles):
-    T = len(angles)
-    rot = np.broadcast_to(sk.rest_rotations, (T, sk.num_joints, 4)).copy()
-    arm = m.rig_index("LeftArm")
-    for t, a in enumerate(angles):
-        rot[t, arm] = quat.multiply(quat.from_axis_angle(np.array([0.0, 0, 1.0]), a), rot[t, arm])
-    return rot, np.tile(sk.offsets[0], (T, 1))
+from capsules import arm_poses, body_with_arm
 
 
 def test_value_matches_numpy_and_sees_penetration(capsules):
     ch, m, term = capsules
-    rot, root = _poses(ch.skeleton, m, [0.0, 0.2, -0.2])
+    rot, root = arm_poses(ch.skeleton, m, [0.0, 0.2, -0.2])
     pairs = term.correspondences(rot, root)
     f = term.function(3)
     value = float(f(clip_matrix(rot), root.T, *term.pair_inputs(pairs))[0])
     assert value == pytest.approx(term.value_numpy(rot, root, pairs), rel=1e-9)
     assert value > 0
     free = VertexPenetrationTerm(*body_with_arm(ch.skeleton, -0.05)[:2], n_query=60, n_reference=600)
-    rot0, root0 = _poses(ch.skeleton, m, [0.0])
+    rot0, root0 = arm_poses(ch.skeleton, m, [0.0])
     assert free.value_numpy(rot0, root0) == 0.0
 
 
 def test_gradient_matches_central_differences(capsules):
     ch, m, term = capsules
-    rot, root = _poses(ch.skeleton, m, [0.0, 0.2, -0.2])
+    rot, root = arm_poses(ch.skeleton, m, [0.0, 0.2, -0.2])
     pairs = term.correspondences(rot, root)
     grad = np.array(term.function(3)(clip_matrix(rot), root.T, *term.pair_inputs(pairs))[1])
     j = m.rig_index("LeftArm")
@@ -49,7 +40,7 @@ def test_gradient_matches_central_differences(capsules):
 
 def test_fast_value_and_gradient_match_the_symbolic_function(capsules):
     ch, m, term = capsules
-    rot, root = _poses(ch.skeleton, m, [0.0, 0.2, -0.2])
+    rot, root = arm_poses(ch.skeleton, m, [0.0, 0.2, -0.2])
     value, grad, pairs = term.value_and_gradient(rot, root)
     sym_value, sym_grad = term.function(3)(clip_matrix(rot), root.T, *term.pair_inputs(pairs))
     assert value == pytest.approx(float(sym_value), rel=1e-9)
