@@ -19,6 +19,7 @@ from refm_opt.characters.mpfb2 import preset_character
 from refm_opt.io.bvh import read_bvh
 from refm_opt.io.gltf_read import read_gltf_character
 from refm_opt.io.gltf_write import write_glb
+from evaluation.script import run_script
 
 
 def file_bytes(path: Path) -> int:
@@ -69,4 +70,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

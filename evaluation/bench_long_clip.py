@@ -27,6 +27,7 @@ from refm_opt.data_paths import shared_data
 from refm_opt.io.bvh import write_bvh
 
 from evaluation.long_clip import long_clip
+from evaluation.script import run_script
 
 
 def _tree_rss(pid: int) -> tuple[int, int]:
@@ -86,4 +87,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run_script(main)

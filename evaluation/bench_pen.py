@@ -15,11 +15,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from refm_opt.data_paths import character_files, shared_data
+from refm_opt.data_paths import ensure_character_files, shared_data
 from evaluation.penetration import PenetrationMetric
 from refm_opt.cli import demo_files
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.pipeline import RetargetOptions, retarget
+from evaluation.script import run_script
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -32,7 +33,7 @@ def main(argv: list[str] | None = None) -> None:
     clip = load_clip(demo_files()[0])
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        chars = character_files(data, Path(tmp))
+        chars = ensure_character_files(data, Path(tmp))
         for name in ("slim_tall", "Superhero_Female_FullBody"):
             target = load_target(chars[name])
             result = retarget(clip, target, RetargetOptions(frames=f"0:{args.frames}"))
@@ -59,4 +60,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from refm_opt.data_paths import character_files, shared_clips, shared_data, spread
+from refm_opt.data_paths import ensure_character_files, shared_clips, shared_data, spread
 from evaluation.metrics import MotionEvaluator
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.io.loaders import load_clip, load_target
@@ -33,6 +33,7 @@ from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.energy.pen_terms import pen_term_for
 from refm_opt.refine_direct import DirectConfig, direct_problem, direction_provider, semantic_model
 from refm_opt.solver import solve, solve_converged
+from evaluation.script import run_script
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -54,7 +55,7 @@ def main(argv: list[str] | None = None) -> None:
     data = shared_data(args.data)
     clips = spread(shared_clips(data), args.clips)
     out_dir = Path(args.output).parent if args.output else Path(".")
-    chars = character_files(data, out_dir / "characters")
+    chars = ensure_character_files(data, out_dir / "characters")
     base = DirectConfig()
     variants = [(f, s) for f in args.formulations.split(",") for s in args.sem.split(",")]
     if any(s not in ("on", "off") for _, s in variants):
@@ -151,4 +152,4 @@ def _table(rows: list[dict]) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

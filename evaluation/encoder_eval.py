@@ -28,6 +28,7 @@ from learned.heldout import embed_views, embedding_statistics, statistics_table
 from learned.shipped import shipped_encoder_path
 from learned.training_set import TrainingSetConfig, build_training_set
 from refm_opt.data_paths import shared_clips, shared_data
+from evaluation.script import run_script
 
 
 def projection_plot(z: np.ndarray, identity: np.ndarray, path: Path, max_identities: int = 20) -> None:
@@ -86,4 +87,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -27,6 +27,7 @@ from typing import Callable
 import numpy as np
 
 from refm_opt.errors import InputError
+from evaluation.script import run_script
 
 _NUMBER = re.compile(rb"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 _SUBSTITUTES = (b"0", b"-1", b"1e308", b"nan", b"3.5", b"99999999999", b"-0.0", b"x")
@@ -171,4 +172,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run_script(main)

@@ -47,8 +47,9 @@ from tqdm import tqdm
 
 from evaluation.dataset import retarget_pair, read_rows
 from evaluation.penetration import PenetrationMetric
-from refm_opt.data_paths import character_files, shared_clips, shared_data, spread
+from refm_opt.data_paths import ensure_character_files, shared_clips, shared_data, spread
 from refm_opt.io.loaders import load_clip, load_target
+from evaluation.script import run_script
 
 HIT_KINDS = ("near", "junction", "border", "other")
 FAR_KINDS = HIT_KINDS[1:]
@@ -193,7 +194,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     data = shared_data(args.data)
     clips = spread(shared_clips(data), None if args.clips == "all" else int(args.clips))
-    chars = character_files(data, Path(args.characters or "characters"), presets_only=True)
+    chars = ensure_character_files(data, Path(args.characters or "characters"), presets_only=True)
     presets = list(chars) if args.presets == "all" else args.presets.split(",")
     unknown = [p for p in presets if p not in chars]
     if unknown:
@@ -207,4 +208,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

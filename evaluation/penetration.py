@@ -43,7 +43,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from scipy.spatial import cKDTree
 
-from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, BodyRegions, body_regions
+from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, ROOT_RADIUS, BodyRegions, body_regions
 from refm_opt.kinematics import motion_world
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.processes import fork_available
@@ -55,7 +55,7 @@ from refm_opt.skinning import BlendSkinner, skin_with_normals, vertex_normals
 class PenConfig:
     """Strict variant: query vertices this close to the group root (fraction of its root bone length) are skipped."""
 
-    query_radius: float = 0.35
+    query_radius: float = ROOT_RADIUS
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ def run_eval(args: argparse.Namespace) -> int:
     from refm_opt.io.atomic import atomic_write_text
     from refm_opt.io.loaders import load_clip, load_target
     from refm_opt.mapping.rig_mapping import map_rig
-    from refm_opt.motion_alignment import motion_for_skeleton
+    from refm_opt.joints_by_name import motion_for_skeleton
 
     target = load_target(args.target)
     if target.character is None:

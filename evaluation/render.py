@@ -25,6 +25,7 @@ from evaluation.penetration import PenetrationMetric, PenResult  # noqa: E402
 from refm_opt.kinematics import motion_world  # noqa: E402
 from refm_opt.skeleton import Character, Motion  # noqa: E402
 from refm_opt.skinning import skin_vertices  # noqa: E402
+from evaluation.script import run_script
 
 SKIN = np.array([0.86, 0.70, 0.58])
 HIT = np.array([0.85, 0.08, 0.08])
@@ -128,4 +129,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -20,11 +20,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from refm_opt.data_paths import character_files, shared_clips, shared_data
+from refm_opt.data_paths import ensure_character_files, shared_clips, shared_data
 from refm_opt.errors import InputError
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.kinematics import motion_world
 from refm_opt.pipeline import RetargetOptions, retarget, write_motion
+from evaluation.script import run_script
 
 
 def run_pair(clip_path: Path, target_path: Path, out_path: Path, clip_cache: dict, target_cache: dict) -> dict:
@@ -61,7 +62,7 @@ def main(argv: list[str] | None = None) -> None:
     data = shared_data(args.data)
     out = Path(args.output)
     scratch = out / "retargeted"
-    chars = character_files(data, out / "characters")
+    chars = ensure_character_files(data, out / "characters")
     clips = shared_clips(data)
     log_path = out / "results.jsonl"
     done = set()
@@ -107,4 +108,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -15,8 +15,9 @@ import argparse
 import json
 from pathlib import Path
 
-from refm_opt.data_paths import character_files, shared_clips, shared_data, spread
+from refm_opt.data_paths import ensure_character_files, shared_clips, shared_data, spread
 from evaluation.dataset import Pair, deltas_table, paired_deltas, refresh_rows, run_pairs, summary_table
+from evaluation.script import run_script
 
 DELTA_METRICS = ("pen", "pen_strict", "curv", "foot_skate", "floor_pen", "sem_sim")
 
@@ -36,7 +37,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     data = shared_data(args.data)
     out = Path(args.output)
-    chars = character_files(data, out / "characters", presets_only=not args.quaternius)
+    chars = ensure_character_files(data, out / "characters", presets_only=not args.quaternius)
     # Clip-major order: run_pairs reads each clip once.
     pairs = [Pair(str(c), name, str(path), method, c.parent.name)
              for c in spread(shared_clips(data), args.clips) for name, path in chars.items() for method in args.methods.split(",")]
@@ -59,4 +60,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -6,7 +6,7 @@ the clip's end; a shorter clip is one shorter window). Its embedding is the
 (W, D) stack of window embeddings; Sem_sim of two clips with the same frames
 is the mean over windows of their cosine similarity
 (``evaluation.motion_metrics.semantic_similarity``), and
-``E_sem = 1 - Sem_sim`` (``refm_opt.energy.energy``).
+``E_sem = 1 - Sem_sim`` (``refm_opt.energy.functions``).
 """
 
 from __future__ import annotations

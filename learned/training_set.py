@@ -96,7 +96,7 @@ def _character_digest(target: LoadedTarget) -> str:
 
 
 RETARGET_SOURCES = ("retarget", "mapping", "io", "kinematics.py", "quaternion.py", "skeleton.py", "resample.py",
-                    "canonical.py", "canonicaliser.py", "pipeline.py", "data/mixamo65.tsv")
+                    "canonical.py", "facing.py", "pipeline.py", "data/mixamo65.tsv")
 
 
 def code_digest() -> str:

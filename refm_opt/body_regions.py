@@ -30,6 +30,9 @@ PARTS = REGIONS + ("left_shoulder", "right_shoulder", "hips", "neck")
 GROUP_JUNCTION = {"left_arm": "left_shoulder", "right_arm": "right_shoulder", "left_leg": "hips",
                   "right_leg": "hips", "head": "neck"}
 QUERY_GROUPS = ("left_arm", "right_arm", "left_leg", "right_leg", "head")
+# Query vertices nearer a group's root joint than this fraction of its root bone's length are left out
+# (the strict Pen metric and E_pen): next to a joint, skin folds into the neighbour by construction.
+ROOT_RADIUS = 0.35
 # The canonical joint where each query group meets the rest of the body, and
 # the bone whose length scales the strict metric's exclusion radii.
 GROUP_ROOT = {

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from refm_opt.canonical import SIDES
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Skeleton
 
@@ -24,7 +25,7 @@ def rest_leg_length(skeleton: Skeleton, mapping: RigMapping) -> float:
     """Mean thigh + shin length (m) over the mapped legs; without legs, half the rest height of the joints."""
     pos = skeleton.rest_world[0]
     lengths = []
-    for side in ("Left", "Right"):
+    for side in SIDES:
         hip, knee, ankle = (mapping.rig_index(side + n) for n in LEG_JOINTS)
         if min(hip, knee, ankle) >= 0:
             lengths.append(np.linalg.norm(pos[knee] - pos[hip]) + np.linalg.norm(pos[ankle] - pos[knee]))

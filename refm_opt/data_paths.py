@@ -7,13 +7,15 @@ from pathlib import Path
 
 import numpy as np
 
+from refm_opt.errors import InputError
+
 
 def shared_data(arg: str | None = None) -> Path:
-    """The shared data folder (holding ``cmu/``, ``mpfb2/``, ``characters/``); raises SystemExit if absent."""
+    """The shared data folder (holding ``cmu/``, ``mpfb2/``, ``characters/``); InputError if absent."""
     for cand in (arg, os.environ.get("REFM_DATA"), "../shared/data"):
         if cand and (Path(cand) / "cmu").is_dir():
             return Path(cand)
-    raise SystemExit("shared data not found: pass --data DIR or set REFM_DATA")
+    raise InputError("shared data not found: pass --data DIR or set REFM_DATA")
 
 
 def shared_clips(data: Path) -> list[Path]:
@@ -28,8 +30,8 @@ def spread(items: list, n: int | None) -> list:
     return [items[int(i)] for i in np.linspace(0, len(items) - 1, n)]
 
 
-def character_files(data: Path, folder: Path, presets_only: bool = False) -> dict[str, Path]:
-    """Name -> character file: the generated presets (written once into ``folder``) and the Quaternius ones."""
+def ensure_character_files(data: Path, folder: Path, presets_only: bool = False) -> dict[str, Path]:
+    """Name -> character file: the generated presets (written into ``folder`` where missing) and the Quaternius ones."""
     from refm_opt.characters.mpfb2 import PRESETS, preset_character
     from refm_opt.io.gltf_write import write_glb
 

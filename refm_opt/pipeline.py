@@ -16,7 +16,7 @@ from typing import Callable
 
 from refm_opt.canonical import topology
 from refm_opt.config import SCHEMA_VERSION, RetargetConfig
-from refm_opt.canonicaliser import canonicalise, decanonicalise
+from refm_opt.facing import canonicalise, decanonicalise
 from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_write_all, atomic_write_bytes
 from refm_opt.io.bvh import bvh_bytes

@@ -50,7 +50,7 @@ class StepContext:
     gradient : (T, J, 4) dE/drotations there, or None when the provider does not need it.
     initial : Motion, the initialisation ``m0`` of the window (fps, root path).
     skeleton, mapping : the target rig.
-    mask : (J,) bool, the editable joints (the loop zeroes the direction elsewhere).
+    editable_mask : (J,) bool, the editable joints (the loop zeroes the direction elsewhere).
     source_embeddings : (D, W) the source's window embeddings (E_sem's target), or None when E_sem is off.
     """
 
@@ -60,7 +60,7 @@ class StepContext:
     initial: Motion
     skeleton: Skeleton
     mapping: RigMapping
-    mask: np.ndarray
+    editable_mask: np.ndarray
     source_embeddings: np.ndarray | None
 
 
@@ -115,11 +115,11 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
     n_evals = 1
     line_search = 0.0
     for step in range(config.steps):
-        d = provider(StepContext(step, rot, grad, problem.initial, problem.skeleton, problem.mapping, problem.mask,
-                                 problem.sem_target))
+        d = provider(StepContext(step, rot, grad, problem.initial, problem.skeleton, problem.mapping,
+                                 problem.editable_mask, problem.sem_target))
         d = quat.tangent_project(d, rot)
-        d[:, ~problem.mask] = 0.0
-        norms = np.sqrt(np.sum(d[:, problem.mask] ** 2, axis=-1))
+        d[:, ~problem.editable_mask] = 0.0
+        norms = np.sqrt(np.sum(d[:, problem.editable_mask] ** 2, axis=-1))
         scale = float(norms.max() if config.normalise == "max" else np.sqrt(np.mean(norms**2)))
         if scale < 1e-12:
             reason = "zero_direction"
@@ -171,7 +171,7 @@ def solve_converged(problem: EnergyProblem, provider: DirectionProvider = gradie
 
     t0 = time.perf_counter()
     long = solve(problem, provider, SolverConfig(steps=max_steps, step_sizes=LONG_STEP_SIZES, normalise="max"))
-    mask = problem.mask
+    mask = problem.editable_mask
     base = long.motion.rotations
     shape = base[:, mask].shape
     best = {"energy": long.energy_history[-1], "rotations": base, "terms": long.term_history[-1]}

@@ -11,7 +11,12 @@ from refm_opt.errors import InputError
 class EnergyConfig:
     """Weights of ``E = w_sem E_sem + w_init E_init + w_pen E_pen + w_smo E_smo + w_curv E_curv``.
 
-    ``dt`` is the time step of ``E_curv``'s acceleration (the report: 1/60 s);
+    ``dt`` is the time step of ``E_curv``'s acceleration (the report: 1/60 s),
+    the same whatever the clip's frame rate: in natural units (``energy.problem``)
+    E_curv is divided by the initial motion's kappa computed with the same ``dt``,
+    so the scale cancels and only the relative increase counts. The Curv
+    *metric* (``evaluation.motion_metrics.curvature``) uses the clip's own fps
+    instead, because it reports a physical acceleration in m/s^2.
     ``eps`` (m^2/s^4) keeps the acceleration norm differentiable at zero. A
     weight of 0 switches a term off (E_sem is also off when no semantic
     encoder is installed; reports say so).

@@ -12,7 +12,7 @@ report's weights are usable as they are:
 
 With ``units="raw"`` each weight multiplies its term's formula (unit tests of the terms and the solver).
 All of the scaling is here (``_scaled_weights``); the CasADi Functions are built once per rig, clip length
-and term set (``energy.energy``).
+and term set (``energy.functions``).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 from refm_opt import quaternion as quat
 from refm_opt.canonical import LIMB_JOINTS
 from refm_opt.energy.config import EnergyConfig
-from refm_opt.energy.energy import TERM_NAMES, build_energy, build_energy_value
+from refm_opt.energy.functions import TERM_NAMES, build_energy, build_energy_value
 from refm_opt.energy.pen_protocol import PenTerm
 from refm_opt.energy.terms import clip_matrix, kappa_numpy
 from refm_opt.mapping.rig_mapping import RigMapping
@@ -73,7 +73,7 @@ class EnergyProblem:
         ``energy.sphere_term``, or an ``energy.term_worker.TermWorker`` serving one, which evaluates E_pen in a
         child process while the CasADi Function runs; see ``energy.pen_terms.pen_term_for``; optional).
     pen_stride : E_pen is the mean over every ``pen_stride``-th frame (from frame 0); its gradient is zero elsewhere.
-    semantic : optional embedding Function ``(Q, R) -> (D, W)`` of the target rig (E_sem, see ``energy.energy``),
+    semantic : optional embedding Function ``(Q, R) -> (D, W)`` of the target rig (E_sem, see ``energy.functions``),
         with ``sem_target`` (D, W) the source's window embeddings.
     units : how the weights apply (module notes): ``"natural"`` (the report's weights as they are) or
         ``"raw"`` (each weight multiplies its term's formula).
@@ -90,11 +90,11 @@ class EnergyProblem:
         self.config = config
         self.editable = editable_joints(skeleton, mapping, mask)
         self.curv_joints = tuple(int(j) for j in mapping.to_rig if j >= 0)
-        self.mask = np.zeros(skeleton.num_joints, bool)
-        self.mask[list(self.editable)] = True
+        self.editable_mask = np.zeros(skeleton.num_joints, bool)
+        self.editable_mask[list(self.editable)] = True
         # Sign continuity on the editable joints only: the others stay bit-identical to m0.
         self.rot0 = np.array(initial.rotations)
-        self.rot0[:, self.mask] = quat.sign_continuity(self.rot0[:, self.mask], axis=0)
+        self.rot0[:, self.editable_mask] = quat.sign_continuity(self.rot0[:, self.editable_mask], axis=0)
         self.semantic = semantic if config.sem > 0 else None
         key = (skeleton, initial.num_frames, self.editable, self.curv_joints, config.dt, config.eps, self.semantic)
         self.function, self.value_function = build_energy(*key), build_energy_value(*key)
@@ -152,5 +152,5 @@ class EnergyProblem:
     def project(self, rotations: np.ndarray) -> np.ndarray:
         """``Pi``: unit quaternions on editable joints, ``m0`` elsewhere (bit for bit)."""
         out = self.rot0.copy()
-        out[:, self.mask] = quat.normalize(rotations[:, self.mask])
+        out[:, self.editable_mask] = quat.normalize(rotations[:, self.editable_mask])
         return out

@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 from scipy.spatial import cKDTree
 
-from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, body_regions
+from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, ROOT_RADIUS, body_regions
 from refm_opt.energy.joint_transforms import JointTransformMap, apply_columns, joint_transforms_symbolic, point_gradient
 from refm_opt.energy.pen_protocol import InlineEvaluation
 from refm_opt.kinematics import forward_kinematics
@@ -39,7 +39,7 @@ class VertexPenetrationTerm(InlineEvaluation):
     """E_pen of one character (see module notes): samples, CasADi function, NumPy twin."""
 
     def __init__(self, character: Character, mapping: RigMapping, n_query: int = 400, n_reference: int = 3000,
-                 root_radius: float = 0.35, seed: int = 0):
+                 root_radius: float = ROOT_RADIUS, seed: int = 0):
         rng = np.random.default_rng(seed)
         self.character = character
         regions = body_regions(character, mapping)

@@ -58,6 +58,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
 
 from refm_opt import quaternion as quat
+from refm_opt.canonical import SIDES
 from refm_opt.errors import InputError
 from refm_opt.kinematics import forward_kinematics, local_from_world, motion_world
 from refm_opt.retarget.contacts import ContactConfig, clean_runs, detect_contacts, pin_offsets
@@ -69,7 +70,6 @@ from refm_opt.rig import RigPair
 from refm_opt.retarget.two_bone_ik import Chain, apply_chain_deltas, solve_two_bone
 from refm_opt.skeleton import Motion
 
-SIDES = ("Left", "Right")
 FORWARD = np.array([0.0, 0.0, 1.0])  # the reference poses face +Z
 UP = np.array([0.0, 1.0, 0.0])
 HAND_ANCHORS = ("Head", "Spine2", "Hips")
@@ -270,7 +270,24 @@ def _hand_targets(pair: RigPair, s_pos: np.ndarray, t_pos: np.ndarray, arms: lis
     return out
 
 
-def _base(pair: RigPair, motion: Motion, options: IKOptions):
+@dataclass(frozen=True)
+class _CopiedBase:
+    """What IK starts from (before the hips drop).
+
+    rotations : (T, J, 4) copied target rotations; root : (T, 3) the mapped root (m);
+    source_positions : (T, Js, 3) and target_positions : (T, J, 3) world joint positions (m);
+    legs : (side, source chain, target chain) per mapped leg; plans : side -> FootPlan.
+    """
+
+    rotations: np.ndarray
+    root: np.ndarray
+    source_positions: np.ndarray
+    target_positions: np.ndarray
+    legs: list
+    plans: dict
+
+
+def _base(pair: RigPair, motion: Motion, options: IKOptions) -> _CopiedBase:
     """Copied rotations, the mapped root, the posed target and the foot plans (before the hips drop)."""
     src, tgt = pair.source, pair.target
     rotations = copy_rotations(pair, motion)
@@ -288,7 +305,7 @@ def _base(pair: RigPair, motion: Motion, options: IKOptions):
     t_pos, _ = forward_kinematics(tgt.skeleton, rotations, root)
     leg_s = _limb_length(pair.source_ref.positions, [s for _, s, _ in legs]) if legs else pair.source_ref.hips_height
     plans = {side: _plan_foot(pair, mapper, side, cs, ct, t_pos, motion.fps, leg_s, options) for side, cs, ct in legs}
-    return rotations, root, s_pos, t_pos, legs, plans
+    return _CopiedBase(rotations, root, s_pos, t_pos, legs, plans)
 
 
 def segments(pair: RigPair, motion: Motion, options: IKOptions = IKOptions()) -> list[tuple[int, int]]:
@@ -301,7 +318,7 @@ def segments(pair: RigPair, motion: Motion, options: IKOptions = IKOptions()) ->
 
 def plan_feet(pair: RigPair, motion: Motion, options: IKOptions = IKOptions()) -> dict[str, FootPlan]:
     """The foot plan (ankle target, final heel and toe contacts) of each leg mapped on both rigs, by side."""
-    parts = [_base(pair, motion.frames(a, b), options)[-1] for a, b in segments(pair, motion, options)]
+    parts = [_base(pair, motion.frames(a, b), options).plans for a, b in segments(pair, motion, options)]
     return {side: FootPlan(*(np.concatenate([getattr(p[side], f) for p in parts]) for f in ("target", "heel", "toe", "lift")))
             for side in parts[0]}
 
@@ -325,7 +342,9 @@ def ik_retarget(pair: RigPair, motion: Motion, options: IKOptions = IKOptions())
 def _ik_segment(pair: RigPair, motion: Motion, options: IKOptions) -> Motion:
     """``ik_retarget`` of a motion without cuts."""
     tskel = pair.target.skeleton
-    rotations, root, s_pos, t_pos, legs, plans = _base(pair, motion, options)
+    base = _base(pair, motion, options)
+    rotations, root, s_pos, t_pos, legs, plans = (base.rotations, base.root, base.source_positions,
+                                                  base.target_positions, base.legs, base.plans)
     foot_targets = [(ct, plans[side].target) for side, _, ct in legs]
     if options.adjust_hips and foot_targets:
         window = max(1, int(round(options.contact.blend_s * motion.fps)))

@@ -6,7 +6,7 @@ import torch
 
 from learned.encoder import EncoderConfig, SemanticEncoderNet
 from learned.semantic import SemanticModel
-from refm_opt.energy.energy import build_energy, build_energy_value
+from refm_opt.energy.functions import build_energy, build_energy_value
 from refm_opt.energy.terms import clip_matrix
 from refm_opt.mapping.rig_mapping import map_rig
 from refm_opt.skeleton import Motion

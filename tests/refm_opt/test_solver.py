@@ -28,7 +28,7 @@ def test_energy_never_increases_and_masked_joints_stay(noisy):
     assert all(b <= a for a, b in zip(res.energy_history, res.energy_history[1:]))
     assert res.energy_history[-1] < res.energy_history[0]
     np.testing.assert_allclose(np.linalg.norm(res.motion.rotations, axis=-1), 1.0, atol=1e-12)
-    frozen = ~problem.mask
+    frozen = ~problem.editable_mask
     assert np.array_equal(res.motion.rotations[:, frozen], motion.rotations[:, frozen])
     assert set(res.step_sizes) <= {0.02, 0.05, 0.1} and res.stop_reason in ("max_steps", "no_improvement")
 
@@ -62,7 +62,7 @@ def test_custom_direction_provider_runs_through_the_same_loop(noisy):
         def __call__(self, ctx):
             calls.append(ctx.step)
             assert ctx.rotations.shape == ctx.gradient.shape == motion.rotations.shape
-            assert ctx.mask.dtype == bool and ctx.initial is motion and ctx.source_embeddings is None
+            assert ctx.editable_mask.dtype == bool and ctx.initial is motion and ctx.source_embeddings is None
             return -2.0 * ctx.gradient  # any positive multiple: the solver normalises
 
     res = solve(problem, Doubled(), SolverConfig(steps=2))
@@ -126,6 +126,6 @@ def test_converged_reference_is_at_least_as_low_as_the_k_step_solve(noisy):
     reference = solve_converged(EnergyProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw"),
                                 max_steps=30, lbfgs_iterations=30)
     assert reference.energy_history[-1] <= k_step.energy_history[-1] + 1e-12
-    frozen = ~problem.mask
+    frozen = ~problem.editable_mask
     assert np.array_equal(reference.motion.rotations[:, frozen], motion.rotations[:, frozen])
     np.testing.assert_allclose(np.linalg.norm(reference.motion.rotations, axis=-1), 1.0, atol=1e-12)

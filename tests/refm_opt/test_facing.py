@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from refm_opt import quaternion as quat
-from refm_opt.canonicaliser import apply_yaw, canonicalise, decanonicalise, facing_yaw
+from refm_opt.facing import apply_yaw, canonicalise, decanonicalise, facing_yaw
 from refm_opt.mapping.rig_mapping import map_rig
 from refm_opt.reference_pose import choose_base_pose, direction_children, reference_pose
 from refm_opt.skeleton import Motion
