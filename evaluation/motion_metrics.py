@@ -30,13 +30,11 @@ import numpy as np
 from refm_opt.canonical import FOOT_JOINTS
 from refm_opt.kinematics import motion_world
 from refm_opt.mapping.rig_mapping import RigMapping
-from refm_opt.cuts import cut_steps, rest_leg_length
+from refm_opt.rig_measures import rest_leg_length, rig_height
+from refm_opt.cuts import cut_steps
 from refm_opt.skeleton import Motion, Skeleton
 
 CONTACT_MARGIN = 0.02  # metres for a 1.7 m character
-_HEIGHT_CHAINS = (("HeadTop_End", "Head", "Neck", "Spine2", "Spine1", "Spine", "Hips"),
-                  ("Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "LeftToe_End"))
-
 
 class SemanticEncoder(Protocol):
     """What Sem_sim needs: L2-normalised window embeddings (W, D) of a motion on a rig."""
@@ -58,16 +56,6 @@ def curvature(skeleton: Skeleton, mapping: RigMapping, motion: Motion) -> float:
         return 0.0
     acc = (pos[2:] - 2.0 * pos[1:-1] + pos[:-2]) * motion.fps**2
     return float(np.linalg.norm(acc, axis=-1).mean())
-
-
-def rig_height(skeleton: Skeleton, mapping: RigMapping) -> float:
-    """Height (m) from rest-pose chains: head (top) down the spine to the hips, hips to the left toe."""
-    rest = skeleton.rest_world[0]
-    total = 0.0
-    for chain in _HEIGHT_CHAINS:
-        joints = [mapping.rig_index(n) for n in chain if mapping.rig_index(n) >= 0]
-        total += float(np.linalg.norm(np.diff(rest[joints], axis=0), axis=1).sum())
-    return total
 
 
 def position_error(

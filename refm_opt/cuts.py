@@ -13,25 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from refm_opt.canonical import SIDES
-from refm_opt.mapping.rig_mapping import RigMapping
-from refm_opt.skeleton import Skeleton
 
 CUT_SPEED = 25.0  # leg lengths per second
-LEG_JOINTS = ("UpLeg", "Leg", "Foot")
-
-
-def rest_leg_length(skeleton: Skeleton, mapping: RigMapping) -> float:
-    """Mean thigh + shin length (m) over the mapped legs; without legs, half the rest height of the joints."""
-    pos = skeleton.rest_world[0]
-    lengths = []
-    for side in SIDES:
-        hip, knee, ankle = (mapping.rig_index(side + n) for n in LEG_JOINTS)
-        if min(hip, knee, ankle) >= 0:
-            lengths.append(np.linalg.norm(pos[knee] - pos[hip]) + np.linalg.norm(pos[ankle] - pos[knee]))
-    return float(np.mean(lengths)) if lengths else 0.5 * float(np.ptp(pos[:, 1]))
-
-
 def cut_steps(root: np.ndarray, fps: float, leg_length: float, max_speed: float = CUT_SPEED) -> np.ndarray:
     """(T - 1,) bool: whether the step from frame t to t + 1 of a root trajectory (T, 3), metres, is a cut."""
     if root.shape[0] < 2:

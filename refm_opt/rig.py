@@ -41,6 +41,11 @@ class RigPair:
     source_ref: ReferencePose
     target_ref: ReferencePose
 
+    @property
+    def hips_ratio(self) -> float:
+        """Target / source hips height above the feet in the reference poses (how the root path scales)."""
+        return self.target_ref.hips_height / self.source_ref.hips_height
+
 
 def prepare_pair(source: Rig, target: Rig, source_base: str = "auto", target_base: str = "auto") -> RigPair:
     """Reference poses of both rigs, with bone directions taken from joints both rigs have.

@@ -305,3 +305,8 @@ class Character:
     def num_vertices(self) -> int:
         """Number of vertices V."""
         return self.vertices.shape[0]
+
+    @property
+    def height(self) -> float:
+        """Height (m) of the rest mesh: its extent along +Y (what E_pen and Pen divide depths by)."""
+        return float(np.ptp(self.vertices[:, 1]))

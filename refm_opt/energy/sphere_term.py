@@ -130,7 +130,7 @@ class SpherePenetrationTerm(InlineEvaluation):
     def __init__(self, character: Character, mapping: RigMapping, spacing: float = 0.06):
         self.character = character
         self.spheres = fit_spheres(character, mapping, spacing)
-        self.height = float(np.ptp(character.vertices[:, 1]))
+        self.height = character.height
         s = self.spheres
         allowed = _bone_pairs_allowed()[s.bones[:, None], s.bones[None, :]]
         d = np.linalg.norm(s.centres[:, None] - s.centres[None], axis=-1)

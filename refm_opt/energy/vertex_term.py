@@ -46,7 +46,7 @@ class VertexPenetrationTerm(InlineEvaluation):
         rest = character.vertices
         used = np.zeros(character.num_vertices, bool)
         used[character.faces.ravel()] = True
-        self.height = float(np.ptp(rest[:, 1]))
+        self.height = character.height
         queries, groups, refs = [], [], []
         # One reference pool for all groups, so few vertices need skinning.
         pool = rng.choice(np.flatnonzero(used), size=min(n_reference, int(used.sum())), replace=False)

@@ -109,7 +109,7 @@ def copy_retarget(pair: RigPair, motion: Motion | None = None) -> Motion:
         raise ValueError("copy_retarget needs a source motion")
     rotations, hips_s, lowest_foot = _copy_frames(pair, motion)
     rotations = quat.sign_continuity(rotations, axis=0)
-    ratio = pair.target_ref.hips_height / pair.source_ref.hips_height
+    ratio = pair.hips_ratio
     c_s = foot_clearance(lowest_foot)
     c_t = target_clearance(pair, foot_indices(tgt.mapping), c_s, ratio)
     hips_t = np.empty_like(hips_s)

@@ -62,11 +62,12 @@ from refm_opt.canonical import SIDES
 from refm_opt.errors import InputError
 from refm_opt.kinematics import forward_kinematics, local_from_world, motion_world
 from refm_opt.retarget.contacts import ContactConfig, clean_runs, detect_contacts, pin_offsets
-from refm_opt.cuts import CUT_SPEED, cut_steps, rest_leg_length
+from refm_opt.cuts import CUT_SPEED, cut_steps
 from refm_opt.cuts import segments as cut_segments
 from refm_opt.retarget.copy_init import copy_rotations
 from refm_opt.retarget.root_placement import contact_clearance, foot_indices, root_from_hips, target_clearance
 from refm_opt.rig import RigPair
+from refm_opt.rig_measures import rest_leg_length
 from refm_opt.retarget.two_bone_ik import Chain, apply_chain_deltas, solve_two_bone
 from refm_opt.skeleton import Motion
 
@@ -119,7 +120,7 @@ def _limb_pairs(pair: RigPair, names: tuple[str, str, str]) -> list[tuple[str, C
 def _ratio(pair: RigPair, limbs: list[tuple[str, Chain, Chain]]) -> float:
     """Target / source limb length (hips-height ratio without limbs)."""
     if not limbs:
-        return pair.target_ref.hips_height / pair.source_ref.hips_height
+        return pair.hips_ratio
     return (_limb_length(pair.target_ref.positions, [t for _, _, t in limbs])
             / _limb_length(pair.source_ref.positions, [s for _, s, _ in limbs]))
 
@@ -238,7 +239,7 @@ def _hips_drop(t_pos: np.ndarray, legs: list[tuple[Chain, np.ndarray]], window: 
 def _hand_targets(pair: RigPair, s_pos: np.ndarray, t_pos: np.ndarray, arms: list[tuple[str, Chain, Chain]],
                   options: IKOptions) -> dict[str, np.ndarray]:
     """Wrist target (T, 3) per side: the copied wrist, blended into close hand relations."""
-    k_h = pair.target_ref.hips_height / pair.source_ref.hips_height
+    k_h = pair.hips_ratio
     free = {side: t_pos[:, ct.end].copy() for side, _, ct in arms}
     if not options.hand_relations:
         return free

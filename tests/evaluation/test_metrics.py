@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from evaluation.dataset import cluster_bootstrap, paired_deltas, summary_table
-from evaluation.motion_metrics import curvature, foot_skating, position_error, rig_height
+from evaluation.motion_metrics import curvature, foot_skating, position_error
+from refm_opt.rig_measures import rig_height
 from evaluation.penetration import PenetrationMetric, penetration_naive
 from refm_opt import quaternion as quat
 from refm_opt.kinematics import forward_kinematics

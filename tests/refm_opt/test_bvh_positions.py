@@ -174,7 +174,7 @@ def test_eval_gt_on_a_blender_style_ground_truth_gives_the_known_error(tmp_path,
 
     from refm_opt.io.loaders import load_target
     from refm_opt.mapping.rig_mapping import map_rig
-    from evaluation.motion_metrics import rig_height
+    from refm_opt.rig_measures import rig_height
 
     target = load_target(demo_paths[1])
     height = rig_height(target.skeleton, map_rig(target.skeleton))

@@ -3,7 +3,8 @@
 import numpy as np
 
 from refm_opt.mapping.rig_mapping import map_rig
-from refm_opt.cuts import CUT_SPEED, cut_steps, rest_leg_length, segments
+from refm_opt.cuts import CUT_SPEED, cut_steps, segments
+from refm_opt.rig_measures import rest_leg_length
 
 
 def test_a_jump_is_a_cut_and_a_sprint_is_not(demo_target):
