@@ -1,4 +1,4 @@
-"""glTF 2.0 binary data: buffers, accessors (strided, normalised, sparse) and node transforms.
+"""glTF 2.0 binary data: the GLB container, buffers and accessors (strided, normalised, sparse).
 
 ``pygltflib`` parses the JSON and the GLB container; this module turns
 accessors into NumPy arrays, which that library leaves to the caller.
@@ -17,7 +17,6 @@ from urllib.parse import unquote, urlparse
 import numpy as np
 import pygltflib
 
-from refm_opt import quaternion as quat
 from refm_opt.errors import InputError
 from refm_opt.io.gltf_schema import checked_document
 from refm_opt.io.input_file import read_input_bytes
@@ -200,65 +199,3 @@ class BufferReader:
                 row = int(np.argmax(~np.isfinite(out).all(axis=1)))
                 raise InputError(f"{what}: element {row} is not finite", self.path)
         return out
-
-
-def node_local_matrix(node: pygltflib.Node) -> np.ndarray:
-    """Local 4x4 transform of a node (its ``matrix`` or T * R * S)."""
-    if node.matrix is not None and len(node.matrix) == 16:
-        return np.array(node.matrix, dtype=float).reshape(4, 4).T  # column-major in the file
-    m = np.eye(4)
-    r = quat.from_xyzw(np.array(node.rotation if node.rotation is not None else [0, 0, 0, 1], float))
-    s = np.array(node.scale if node.scale is not None else [1, 1, 1], float)
-    m[:3, :3] = quat.to_matrix(quat.normalize(r)) * s[None, :]
-    m[:3, 3] = node.translation if node.translation is not None else [0, 0, 0]
-    return m
-
-
-def node_parents(doc: pygltflib.GLTF2, path: str | Path) -> np.ndarray:
-    """Parent node index per node (-1 for scene roots); raises ``InputError`` on cycles or shared children."""
-    n = len(doc.nodes)
-    parent = -np.ones(n, dtype=np.int64)
-    for i, node in enumerate(doc.nodes):
-        for c in node.children or []:
-            if not 0 <= c < n:
-                raise InputError(f"node {i} ({node.name!r}) lists child {c}, which does not exist", path)
-            if parent[c] != -1:
-                raise InputError(f"node {c} ({doc.nodes[c].name!r}) has two parents", path)
-            parent[c] = i
-    for i in range(n):
-        seen, k = 0, i
-        while k != -1:
-            k = parent[k]
-            seen += 1
-            if seen > n:
-                raise InputError(f"node hierarchy has a cycle through node {i} ({doc.nodes[i].name!r})", path)
-    return parent
-
-
-def node_world_matrices(doc: pygltflib.GLTF2, parent: np.ndarray) -> np.ndarray:
-    """World 4x4 matrices (N, 4, 4) of all nodes in their rest transforms."""
-    n = len(doc.nodes)
-    local = np.stack([node_local_matrix(nd) for nd in doc.nodes]) if n else np.zeros((0, 4, 4))
-    world = np.full((n, 4, 4), np.nan)
-
-    def solve(i: int) -> np.ndarray:
-        if np.isnan(world[i, 0, 0]):
-            world[i] = local[i] if parent[i] == -1 else solve(int(parent[i])) @ local[i]
-        return world[i]
-
-    for i in range(n):
-        solve(i)
-    return world
-
-
-def decompose(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Translation (3,), rotation quaternion (4,) and per-axis scale (3,) of an affine 4x4 matrix."""
-    t = m[:3, 3].copy()
-    a = m[:3, :3]
-    u, s, vt = np.linalg.svd(a)
-    r = u @ vt
-    if np.linalg.det(r) < 0:
-        u[:, -1] *= -1
-        r = u @ vt
-    scale = np.linalg.norm(a, axis=0)
-    return t, quat.from_matrix(r), scale

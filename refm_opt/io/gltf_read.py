@@ -30,14 +30,8 @@ import pygltflib
 from refm_opt import quaternion as quat
 from refm_opt.errors import InputError, NoAnimationError, NoSkinnedMeshError
 from refm_opt.io.bind_pose import decompose_matrices, local_from_world
-from refm_opt.io.gltf_buffers import (
-    BufferReader,
-    decompose,
-    load_document,
-    node_local_matrix,
-    node_parents,
-    node_world_matrices,
-)
+from refm_opt.io.gltf_buffers import BufferReader, load_document
+from refm_opt.io.gltf_nodes import decompose, node_local_matrix, node_parents, node_world_matrices, skeleton_nodes
 from refm_opt.io.merged_mesh import MergedMesh, rigid_binding
 from refm_opt.io.skin_weights import mesh_skin
 from refm_opt.skeleton import Character, Motion, Skeleton
@@ -92,48 +86,37 @@ def _rig(doc: pygltflib.GLTF2, reader: BufferReader, skin_index: int) -> GltfRig
     parent = node_parents(doc, path)
     world = node_world_matrices(doc, parent)
     skin_joints = list(skin.joints)
-    members = set(skin_joints)
-    tops = []
-    for j in skin_joints:
-        k, chain = int(parent[j]), []
-        while k != -1 and k not in members:
-            chain.append(k)
-            k = int(parent[k])
-        if k == -1:
-            tops.append(j)
+    root, order = skeleton_nodes(doc, skin_joints, parent, f"skin {skin_index}", path)
+    bind_of = _joint_binds(doc, reader, skin_index, world)
+    index = {n: i for i, n in enumerate(order)}
+    J = len(order)
+    parents = -np.ones(J, dtype=np.int64)
+    bind_world = np.empty((J, 4, 4))
+    for i, n in enumerate(order):
+        if i > 0:
+            parents[i] = index[int(parent[n])]
+        if n in bind_of:
+            bind_world[i] = bind_of[n]
+        elif i == 0:
+            bind_world[i] = world[n]
         else:
-            members.update(chain)
-    if len(tops) > 1:
-        ancestors = [set() for _ in tops]
-        for a, t in zip(ancestors, tops):
-            k = int(parent[t])
-            while k != -1:
-                a.add(k)
-                k = int(parent[k])
-        common = set.intersection(*ancestors)
-        if not common:
-            raise InputError(f"skin {skin_index} joints form {len(tops)} separate trees with no common parent", path)
-        lca = max(common, key=lambda n: len([1 for _ in _ancestor_iter(parent, n)]))
-        for t in tops:
-            k = int(parent[t])
-            while k != lca:
-                members.add(k)
-                k = int(parent[k])
-        members.add(lca)
-        root = lca
-    else:
-        root = tops[0]
-    order: list[int] = []
-    stack = [root]
-    while stack:
-        n = stack.pop()
-        if n in members:
-            order.append(n)
-        stack.extend(reversed(doc.nodes[n].children or []))
-    missing = members.difference(order)
-    if missing:
-        raise InputError(f"skin joints {sorted(missing)} are not below the skeleton root node {root}", path)
+            bind_world[i] = bind_world[parents[i]] @ node_local_matrix(doc.nodes[n])
+    offsets, rest = local_from_world(parents, *decompose_matrices(bind_world))
+    names = _unique_names(doc, order)
+    root_parent = np.eye(4) if parent[root] == -1 else world[int(parent[root])]
+    parent_scale = np.ones((J, 3))
+    for i, n in enumerate(order):
+        if parent[n] != -1:
+            parent_scale[i] = np.linalg.norm(world[int(parent[n])][:3, :3], axis=0)
+    skeleton = Skeleton(tuple(names), parents, offsets, rest)
+    return GltfRig(skeleton, np.array(order), root_parent, parent_scale)
 
+
+def _joint_binds(doc: pygltflib.GLTF2, reader: BufferReader, skin_index: int, world: np.ndarray) -> dict[int, np.ndarray]:
+    """Node -> bind-pose world matrix (4, 4) of each joint of skin ``skin_index``: the inverse of its inverse bind
+    matrix, or its rest world matrix when the skin has none."""
+    path, skin = reader.path, doc.skins[skin_index]
+    skin_joints = list(skin.joints)
     ibm = None
     if skin.inverseBindMatrices is not None:
         ibm = reader.accessor(skin.inverseBindMatrices, "inverse bind matrices", ("MAT4",), (FLOAT,))
@@ -149,20 +132,11 @@ def _rig(doc: pygltflib.GLTF2, reader: BufferReader, skin_index: int) -> GltfRig
                 bind_of[node_id] = np.linalg.inv(ibm[i])
             except np.linalg.LinAlgError:
                 raise InputError(f"bind matrix of joint {doc.nodes[node_id].name!r} is singular", path) from None
-    index = {n: i for i, n in enumerate(order)}
-    J = len(order)
-    parents = -np.ones(J, dtype=np.int64)
-    bind_world = np.empty((J, 4, 4))
-    for i, n in enumerate(order):
-        if i > 0:
-            parents[i] = index[int(parent[n])]
-        if n in bind_of:
-            bind_world[i] = bind_of[n]
-        elif i == 0:
-            bind_world[i] = world[n]
-        else:
-            bind_world[i] = bind_world[parents[i]] @ node_local_matrix(doc.nodes[n])
-    offsets, rest = local_from_world(parents, *decompose_matrices(bind_world))
+    return bind_of
+
+
+def _unique_names(doc: pygltflib.GLTF2, order: list[int]) -> list[str]:
+    """Joint names of the nodes ``order``: the node's name (``nodeN`` if unnamed), ``.2``, ``.3``... on repeats."""
     names = []
     used: set[str] = set()
     for n in order:
@@ -173,20 +147,7 @@ def _rig(doc: pygltflib.GLTF2, reader: BufferReader, skin_index: int) -> GltfRig
             name = f"{base}.{k}"
         used.add(name)
         names.append(name)
-    root_parent = np.eye(4) if parent[root] == -1 else world[int(parent[root])]
-    parent_scale = np.ones((J, 3))
-    for i, n in enumerate(order):
-        if parent[n] != -1:
-            parent_scale[i] = np.linalg.norm(world[int(parent[n])][:3, :3], axis=0)
-    skeleton = Skeleton(tuple(names), parents, offsets, rest)
-    return GltfRig(skeleton, np.array(order), root_parent, parent_scale)
-
-
-def _ancestor_iter(parent: np.ndarray, n: int):
-    k = int(parent[n])
-    while k != -1:
-        yield k
-        k = int(parent[k])
+    return names
 
 
 def _triangles(prim: pygltflib.Primitive, reader: BufferReader, count: int, what: str) -> np.ndarray | None:
@@ -340,6 +301,64 @@ def _sample_channel(times: np.ndarray, values: np.ndarray, interp: str, at: np.n
     return quat.normalize(out) if is_rotation else out
 
 
+def _animation(doc: pygltflib.GLTF2, animation: int | str, path: Path) -> pygltflib.Animation:
+    """The animation of ``doc`` named ``animation``, or at that index (a digit string is an index)."""
+    if isinstance(animation, str) and not animation.isdigit():
+        names = [a.name for a in doc.animations]
+        if animation not in names:
+            raise InputError(f"no animation named {animation!r}; the file has {names}", path)
+        return doc.animations[names.index(animation)]
+    a = int(animation)
+    if not 0 <= a < len(doc.animations):
+        raise InputError(f"animation {a} does not exist; the file has {len(doc.animations)}", path)
+    return doc.animations[a]
+
+
+def _joint_tracks(anim: pygltflib.Animation, reader: BufferReader, node_to_joint: dict[int, int]) -> list[tuple]:
+    """``(joint, "rotation" | "translation", times (K,), values, interpolation)`` of every non-empty channel of
+    ``anim`` on a skeleton joint (node -> joint index ``node_to_joint``); at least one."""
+    path = reader.path
+    tracks = []
+    for c, ch in enumerate(anim.channels):
+        if ch.target.node is None or ch.target.path not in ("rotation", "translation"):
+            continue
+        if ch.target.node not in node_to_joint:
+            continue
+        if not 0 <= ch.sampler < len(anim.samplers):
+            raise InputError(f"animation channel {c} refers to sampler {ch.sampler}, which does not exist", path)
+        smp = anim.samplers[ch.sampler]
+        times = reader.accessor(smp.input, f"animation channel {c} times", ("SCALAR",), (FLOAT,))[:, 0]
+        values = reader.accessor(smp.output, f"animation channel {c} values",
+                                 ("VEC4",) if ch.target.path == "rotation" else ("VEC3",))
+        interp = smp.interpolation or "LINEAR"
+        per_key = 3 if interp == "CUBICSPLINE" else 1
+        if values.shape[0] != times.size * per_key:
+            raise InputError(f"animation channel {c}: {times.size} times but {values.shape[0]} values", path)
+        if times.size == 0:
+            continue
+        if np.any(np.diff(times) < 0):
+            raise InputError(f"animation channel {c}: keyframe times are not increasing", path)
+        tracks.append((node_to_joint[ch.target.node], ch.target.path, times, values, interp))
+    if not tracks:
+        raise InputError("the animation has no rotation or translation channel on a skeleton joint", path)
+    return tracks
+
+
+def _rest_locals(doc: pygltflib.GLTF2, rig: GltfRig) -> tuple[np.ndarray, np.ndarray]:
+    """Rest local rotations (J, 4) and translations (J, 3) of the rig's nodes, as the file gives them."""
+    J = rig.skeleton.num_joints
+    rest_local_rot = np.empty((J, 4))
+    rest_local_tr = np.empty((J, 3))
+    for i, n in enumerate(rig.nodes):
+        node = doc.nodes[int(n)]
+        rest_local_rot[i] = quat.from_xyzw(np.array(node.rotation if node.rotation is not None else [0, 0, 0, 1], float))
+        rest_local_tr[i] = node.translation if node.translation is not None else [0, 0, 0]
+        if node.matrix is not None:
+            t, r, _ = decompose(node_local_matrix(node))
+            rest_local_rot[i], rest_local_tr[i] = r, t
+    return rest_local_rot, rest_local_tr
+
+
 def read_gltf_motion(
     path: str | Path, animation: int | str = 0, fps: float | None = None
 ) -> tuple[GltfRig, Motion]:
@@ -362,43 +381,9 @@ def read_gltf_motion(
     rig = _rig(doc, reader, _primary_skin(doc, reader))
     if not doc.animations:
         raise NoAnimationError("the file has no animation", path)
-    if isinstance(animation, str) and not animation.isdigit():
-        names = [a.name for a in doc.animations]
-        if animation not in names:
-            raise InputError(f"no animation named {animation!r}; the file has {names}", path)
-        anim = doc.animations[names.index(animation)]
-    else:
-        a = int(animation)
-        if not 0 <= a < len(doc.animations):
-            raise InputError(f"animation {a} does not exist; the file has {len(doc.animations)}", path)
-        anim = doc.animations[a]
-    node_to_joint = {int(n): i for i, n in enumerate(rig.nodes)}
-    tracks = []
-    all_times = []
-    for c, ch in enumerate(anim.channels):
-        if ch.target.node is None or ch.target.path not in ("rotation", "translation"):
-            continue
-        if ch.target.node not in node_to_joint:
-            continue
-        if not 0 <= ch.sampler < len(anim.samplers):
-            raise InputError(f"animation channel {c} refers to sampler {ch.sampler}, which does not exist", path)
-        smp = anim.samplers[ch.sampler]
-        times = reader.accessor(smp.input, f"animation channel {c} times", ("SCALAR",), (FLOAT,))[:, 0]
-        values = reader.accessor(smp.output, f"animation channel {c} values",
-                                 ("VEC4",) if ch.target.path == "rotation" else ("VEC3",))
-        interp = smp.interpolation or "LINEAR"
-        per_key = 3 if interp == "CUBICSPLINE" else 1
-        if values.shape[0] != times.size * per_key:
-            raise InputError(f"animation channel {c}: {times.size} times but {values.shape[0]} values", path)
-        if times.size == 0:
-            continue
-        if np.any(np.diff(times) < 0):
-            raise InputError(f"animation channel {c}: keyframe times are not increasing", path)
-        tracks.append((node_to_joint[ch.target.node], ch.target.path, times, values, interp))
-        all_times.append(times)
-    if not tracks:
-        raise InputError("the animation has no rotation or translation channel on a skeleton joint", path)
-    t_all = np.unique(np.concatenate(all_times))
+    anim = _animation(doc, animation, path)
+    tracks = _joint_tracks(anim, reader, {int(n): i for i, n in enumerate(rig.nodes)})
+    t_all = np.unique(np.concatenate([times for _, _, times, _, _ in tracks]))
     start, end = float(t_all[0]), float(t_all[-1])
     if fps is None:
         steps = np.diff(t_all)
@@ -412,15 +397,7 @@ def read_gltf_motion(
 
     skel = rig.skeleton
     J = skel.num_joints
-    rest_local_rot = np.empty((J, 4))
-    rest_local_tr = np.empty((J, 3))
-    for i, n in enumerate(rig.nodes):
-        node = doc.nodes[int(n)]
-        rest_local_rot[i] = quat.from_xyzw(np.array(node.rotation if node.rotation is not None else [0, 0, 0, 1], float))
-        rest_local_tr[i] = node.translation if node.translation is not None else [0, 0, 0]
-        if node.matrix is not None:
-            t, r, _ = decompose(node_local_matrix(node))
-            rest_local_rot[i], rest_local_tr[i] = r, t
+    rest_local_rot, rest_local_tr = _rest_locals(doc, rig)
     rot = np.broadcast_to(quat.normalize(rest_local_rot), (T, J, 4)).copy()
     tr = np.broadcast_to(rest_local_tr, (T, J, 3)).copy()
     for j, kind, times, values, interp in tracks:
