@@ -9,10 +9,10 @@ character's rest-pose floor), ``curv`` (m/s^2), ``mse`` (height-normalised,
 from __future__ import annotations
 
 from refm_opt.mapping.rig_mapping import RigMapping, map_rig
+from refm_opt.plugins import SemanticModel
 from refm_opt.skeleton import Character, Motion, Skeleton
 
 from evaluation.motion_metrics import (
-    SemanticEncoder,
     curvature,
     floor_penetration,
     foot_skating,
@@ -22,7 +22,7 @@ from evaluation.motion_metrics import (
 from evaluation.penetration import PenetrationMetric
 
 
-def default_encoder() -> SemanticEncoder | None:
+def default_encoder() -> SemanticModel | None:
     """The installed semantic encoder (``refm.plugins``), or None."""
     from refm_opt.plugins import registry
 
@@ -41,7 +41,7 @@ class MotionEvaluator:
     """
 
     def __init__(self, character: Character, mapping: RigMapping | None = None,
-                 encoder: SemanticEncoder | None | str = "default"):
+                 encoder: SemanticModel | None | str = "default"):
         self.character = character
         self.mapping = mapping or map_rig(character.skeleton)
         self.encoder = default_encoder() if encoder == "default" else encoder

@@ -16,31 +16,24 @@
 - **Floor penetration**: mean over frames of how far (m) the lowest skinned
   vertex is below the floor (the lowest rest vertex); 0 when never below.
 - **Sem_sim**: cosine similarity of semantic embeddings of the source and
-  the result through a ``SemanticEncoder`` (the packaged one by default,
+  the result through a ``SemanticModel`` (the packaged one by default,
   ``learned.semantic``), averaged over the encoder's windows of the clip;
   ``None`` without an encoder or a source.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
-
 import numpy as np
 
 from refm_opt.canonical import FOOT_JOINTS
 from refm_opt.kinematics import motion_world
 from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.plugins import SemanticModel
 from refm_opt.rig_measures import rest_leg_length, rig_height
 from refm_opt.cuts import cut_steps
 from refm_opt.skeleton import Motion, Skeleton
 
 CONTACT_MARGIN = 0.02  # metres for a 1.7 m character
-
-class SemanticEncoder(Protocol):
-    """What Sem_sim needs: L2-normalised window embeddings (W, D) of a motion on a rig."""
-
-    def embed(self, skeleton: Skeleton, mapping: RigMapping, motion: Motion) -> np.ndarray: ...
-
 
 def canonical_positions(skeleton: Skeleton, mapping: RigMapping, motion: Motion) -> tuple[np.ndarray, np.ndarray]:
     """World positions (T, M, 3) of the M mapped canonical joints and their canonical indices (M,)."""
@@ -94,7 +87,7 @@ def floor_penetration(lowest: np.ndarray, floor: float) -> float:
 
 
 def semantic_similarity(
-    encoder: SemanticEncoder | None,
+    encoder: SemanticModel | None,
     source: tuple[Skeleton, RigMapping, Motion] | None,
     result: tuple[Skeleton, RigMapping, Motion],
 ) -> float | None:
