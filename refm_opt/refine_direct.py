@@ -61,6 +61,7 @@ from scipy.ndimage import gaussian_filter1d
 from refm_opt import quaternion as quat
 from refm_opt.energy.config import EnergyConfig, PenConfig
 from refm_opt.energy.pen_terms import pen_term_for
+from refm_opt.energy.problem import MASKS, EnergyProblem
 from refm_opt.errors import InputError
 from refm_opt.plugins import registry
 from refm_opt.processes import exit_with_parent
@@ -68,7 +69,6 @@ from refm_opt.progress import progress_bar
 from refm_opt.resample import resample, resampled_length, slerp_frames
 from refm_opt.rig import RigPair
 from refm_opt.skeleton import Motion
-from refm_opt.energy.problem import MASKS, EnergyProblem
 from refm_opt.solver import SolverConfig, StepContext, solve
 
 log = logging.getLogger(__name__)
@@ -96,6 +96,12 @@ class DirectConfig:
             raise InputError(f"unknown --mask {self.mask!r}; known: {', '.join(MASKS)}")
         if self.solver.steps < 0:
             raise InputError(f"--steps must be >= 0, got {self.solver.steps}")
+        if not (self.window_frames >= 2 and 0 <= self.overlap_frames < self.window_frames):
+            raise InputError(f"windows need window_frames >= 2 and 0 <= overlap_frames < window_frames, got "
+                             f"{self.window_frames} and {self.overlap_frames}")
+        if not (self.solve_fps > 0 and self.temporal_sigma_s >= 0 and self.jobs >= 0):
+            raise InputError(f"solve_fps must be positive, temporal_sigma_s and jobs non-negative, got "
+                             f"{self.solve_fps}, {self.temporal_sigma_s} and {self.jobs}")
 
 
 @dataclass(frozen=True)

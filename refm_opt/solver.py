@@ -25,6 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from refm_opt import quaternion as quat
+from refm_opt.errors import InputError
 from refm_opt.energy.problem import EnergyProblem
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Motion, Skeleton
@@ -37,6 +38,12 @@ class SolverConfig:
     steps: int = 4
     step_sizes: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1)
     normalise: str = "rms"  # "rms": unit RMS over editable samples; "max": the largest quaternion change is 1
+
+    def __post_init__(self) -> None:
+        if self.normalise not in ("rms", "max"):
+            raise InputError(f"normalise must be 'rms' or 'max', got {self.normalise!r}")
+        if not self.step_sizes or min(self.step_sizes) < 0:
+            raise InputError(f"step_sizes must be non-negative numbers, got {self.step_sizes!r}")
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,11 @@ SLOTS_KEPT = 4  # the line search's three candidates and the current point
 
 
 class VertexPenetrationTerm(InlineEvaluation):
-    """E_pen of one character (see module notes): samples, CasADi function, NumPy twin."""
+    """E_pen of one character (see module notes): samples, CasADi function, NumPy twin.
+
+    Shapes: T frames, J joints, N query samples, S sampled vertices (queries and references); ``Q`` is the
+    clip's (4J, T) rotation matrix of the CasADi Functions, as everywhere in ``energy``.
+    """
 
     def __init__(self, character: Character, mapping: RigMapping, n_query: int = 400, n_reference: int = 3000,
                  root_radius: float = ROOT_RADIUS, seed: int = 0):
@@ -81,7 +85,7 @@ class VertexPenetrationTerm(InlineEvaluation):
         self._recent_slots: dict = {}  # posed-samples key -> nearest slots, the last SLOTS_KEPT searches
 
     def correspondences(self, rotations: np.ndarray, root: np.ndarray) -> np.ndarray:
-        """Nearest reference vertex id (T, Q) of every query sample, posed by (T, J, 4) rotations and (T, 3) root."""
+        """Nearest reference vertex id (T, N) of every query sample, posed by (T, J, 4) rotations and (T, 3) root."""
         pos, rot = forward_kinematics(self.character.skeleton, rotations, root)
         verts = self._sample_skinner.vertices(pos, rot)
         out = np.empty((rotations.shape[0], self.query.size), np.int64)
@@ -93,7 +97,7 @@ class VertexPenetrationTerm(InlineEvaluation):
         return out
 
     def value_numpy(self, rotations: np.ndarray, root: np.ndarray, pairs: np.ndarray | None = None) -> float:
-        """NumPy twin: E_pen of (T, J, 4) rotations, (T, 3) root, with ``pairs`` (T, Q) (default: refreshed)."""
+        """NumPy twin: E_pen of (T, J, 4) rotations, (T, 3) root, with ``pairs`` (T, N) (default: refreshed)."""
         if pairs is None:
             pairs = self.correspondences(rotations, root)
         pos, rot = forward_kinematics(self.character.skeleton, rotations, root)
@@ -106,7 +110,7 @@ class VertexPenetrationTerm(InlineEvaluation):
         return float(np.mean(np.maximum(depth, 0.0)) / self.height)
 
     def _nearest_slots(self, posed: np.ndarray) -> np.ndarray:
-        """(T, Q) sample slot of each query's nearest reference, for posed samples (T, S, 3): a KD-tree per frame and group.
+        """(T, N) sample slot of each query's nearest reference, for posed samples (T, S, 3): a KD-tree per frame and group.
 
         The last few results are kept by input: the solver evaluates the gradient at the line-search
         candidate it accepted, whose correspondences were just found.
@@ -131,7 +135,7 @@ class VertexPenetrationTerm(InlineEvaluation):
 
     def value_and_gradient(self, rotations: np.ndarray, root: np.ndarray,
                            need_gradient: bool = True) -> tuple[float, np.ndarray | None, np.ndarray]:
-        """E_pen, dE_pen/drotations (T, J, 4) and the pairs (T, Q) at (T, J, 4) rotations and (T, 3) root.
+        """E_pen, dE_pen/drotations (T, J, 4) and the pairs (T, N) at (T, J, 4) rotations and (T, 3) root.
 
         Correspondences are refreshed for these rotations (a KD-tree per frame and query group); the
         gradient holds them fixed (``need_gradient=False``: value and pairs only, gradient None). Value and
@@ -140,9 +144,9 @@ class VertexPenetrationTerm(InlineEvaluation):
         """
         T, J = rotations.shape[:2]
         A = self.transform_map.transforms(rotations, root)
-        W = self.weights  # (S, J) for the sampled vertices (self.all_ids)
+        skin = self.weights  # (S, J) for the sampled vertices (self.all_ids)
         # Blended transforms of the samples (T, S, 12), one GEMM; R column-major, so R v = sum_b R[:, b] v_b.
-        B = (W @ A.transpose(1, 0, 2).reshape(J, T * 12)).reshape(-1, T, 12).transpose(1, 0, 2)
+        B = (skin @ A.transpose(1, 0, 2).reshape(J, T * 12)).reshape(-1, T, 12).transpose(1, 0, 2)
         vs = self.character.vertices[self.all_ids]
         posed = apply_columns(B, vs) + B[..., 9:]
         qslot = self._query_slot
@@ -151,7 +155,7 @@ class VertexPenetrationTerm(InlineEvaluation):
         ti = np.arange(T)[:, None]
         pq = posed[:, qslot]
         pr = posed[ti, pslot]
-        nrest = self.rest_normals[self.all_ids][pslot]  # (T, Q, 3)
+        nrest = self.rest_normals[self.all_ids][pslot]  # (T, N, 3)
         n = apply_columns(B[ti, pslot], nrest)
         nlen = np.linalg.norm(n, axis=-1, keepdims=True)
         nh = n / np.maximum(nlen, 1e-12)
@@ -161,19 +165,19 @@ class VertexPenetrationTerm(InlineEvaluation):
         value = float(np.sum(np.maximum(depth, 0.0)) * scale)
         if not need_gradient:
             return value, None, pairs
-        gd = (depth > 0) * scale  # dE/ddepth (T, Q)
+        gd = (depth > 0) * scale  # dE/ddepth (T, N)
         g_pr = gd[..., None] * nh  # dE/dpr
         g_pq = -g_pr
         g_n = gd[..., None] * (diff - depth[..., None] * nh) / np.maximum(nlen, 1e-12)
         # Back to the joint transforms: p = R v + t and n = R n_rest with R, t blended by the samples' weights.
-        g_q = point_gradient(g_pq, np.broadcast_to(vs[qslot], pq.shape))  # (T, Q, 12)
+        g_q = point_gradient(g_pq, np.broadcast_to(vs[qslot], pq.shape))  # (T, N, 12)
         g_r = point_gradient(g_pr, vs[pslot])
         g_r[..., :9] += point_gradient(g_n, nrest)[..., :9]  # the normal sees the linear part only
-        gA = np.matmul(W[qslot].T, g_q) + np.matmul(W[pslot].transpose(0, 2, 1), g_r)  # (T, J, 12)
+        gA = np.matmul(skin[qslot].T, g_q) + np.matmul(skin[pslot].transpose(0, 2, 1), g_r)  # (T, J, 12)
         return value, self.transform_map.pullback(rotations, root, gA), pairs
 
     def function(self, T: int) -> ca.Function:
-        """``E_pen(Q (4J, T), R (3, T), Wr (Q, J*T), vr (3Q, T), nr (3Q, T)) -> value`` with the pairs as inputs.
+        """``E_pen(Q (4J, T), R (3, T), Wr (N, J*T), vr (3N, T), nr (3N, T)) -> value`` with the pairs as inputs.
 
         ``Wr`` stacks, frame by frame, the skin weights of each query's reference vertex; ``vr`` and
         ``nr`` their rest positions and rest normals.
@@ -181,19 +185,19 @@ class VertexPenetrationTerm(InlineEvaluation):
         if self._function is not None and self._function[0] == T:  # built once per clip length
             return self._function[1]
         sk = self.character.skeleton
-        J, Qn = sk.num_joints, self.query.size
+        J, n_query = sk.num_joints, self.query.size
         rest_pos, rest_rot = sk.rest_world
         q = ca.SX.sym("q", 4 * J)
         root = ca.SX.sym("root", 3)
-        wr = ca.SX.sym("wr", Qn, J)
-        vr = ca.SX.sym("vr", 3 * Qn)
-        nr = ca.SX.sym("nr", 3 * Qn)
+        wr = ca.SX.sym("wr", n_query, J)
+        vr = ca.SX.sym("vr", 3 * n_query)
+        nr = ca.SX.sym("nr", 3 * n_query)
         A = joint_transforms_symbolic(sk, q, root)  # (J, 12)
         wq = ca.DM(self.weights[self._query_slot])
         vq = self.character.vertices[self.query]
-        Bq, Br = ca.mtimes(wq, A), ca.mtimes(wr, A)  # (Q, 12)
+        Bq, Br = ca.mtimes(wq, A), ca.mtimes(wr, A)  # (N, 12)
         total = 0
-        for k in range(Qn):
+        for k in range(n_query):
             Rq = ca.reshape(Bq[k, 0:9], 3, 3)
             Rr = ca.reshape(Br[k, 0:9], 3, 3)
             pq = ca.mtimes(Rq, ca.DM(vq[k])) + Bq[k, 9:12].T
@@ -203,18 +207,18 @@ class VertexPenetrationTerm(InlineEvaluation):
             total += ca.fmax(depth, 0)
         frame = ca.Function("pen_frame", [q, root, wr, vr, nr], [total])
         Qs, Rs = ca.MX.sym("Q", 4 * J, T), ca.MX.sym("R", 3, T)
-        Ws, Vs, Ns = ca.MX.sym("Wr", Qn, J * T), ca.MX.sym("vr", 3 * Qn, T), ca.MX.sym("nr", 3 * Qn, T)
+        Ws, Vs, Ns = ca.MX.sym("Wr", n_query, J * T), ca.MX.sym("vr", 3 * n_query, T), ca.MX.sym("nr", 3 * n_query, T)
         per = frame.map(T)(Qs, Rs, Ws, Vs, Ns)
-        value = ca.sum2(per) / (T * Qn * self.height)
+        value = ca.sum2(per) / (T * n_query * self.height)
         f = ca.Function("E_pen", [Qs, Rs, Ws, Vs, Ns], [value, ca.gradient(value, Qs)],
                         ["Q", "R", "Wr", "vr", "nr"], ["E_pen", "grad_Q"])
         self._function = (T, f)
         return f
 
     def pair_inputs(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(Wr (Q, J*T), vr (3Q, T), nr (3Q, T)) for correspondences (T, Q)."""
-        T, Qn = pairs.shape
-        wr = dense_weight_rows(self.character, pairs.ravel()).reshape(T, Qn, -1)  # (T, Q, J)
-        vr = self.character.vertices[pairs].reshape(T, 3 * Qn).T
-        nr = self.rest_normals[pairs].reshape(T, 3 * Qn).T
+        """(Wr (N, J*T), vr (3N, T), nr (3N, T)) for correspondences (T, N)."""
+        T, n_query = pairs.shape
+        wr = dense_weight_rows(self.character, pairs.ravel()).reshape(T, n_query, -1)  # (T, N, J)
+        vr = self.character.vertices[pairs].reshape(T, 3 * n_query).T
+        nr = self.rest_normals[pairs].reshape(T, 3 * n_query).T
         return np.concatenate(list(wr), axis=1), vr, nr

@@ -56,6 +56,7 @@ def test_earlier_energy_files_keep_working():
     ({"init": "ik"}, r"\[init\] must be a table"),
     ({"schema_version": 2}, "schema_version 2"),
     ({"refines": {}}, "unknown key 'refines'"),
+    ({"refine": {"window_frames": 40, "overlap_frames": 40}}, "overlap_frames < window_frames"),
 ])
 def test_bad_keys_and_values_name_the_key(data, match):
     with pytest.raises(InputError, match=match):
