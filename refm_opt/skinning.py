@@ -8,7 +8,7 @@ import numpy as np
 from scipy import sparse
 
 from refm_opt import quaternion as quat
-from refm_opt.skeleton import Character
+from refm_opt.skeleton import Character, Skeleton
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -49,11 +49,15 @@ def dense_weight_rows(character: Character, vertex_ids: np.ndarray) -> np.ndarra
     return W.toarray() if sparse.issparse(W) else np.asarray(W)
 
 
-def joint_deltas(character: Character, positions: np.ndarray, world_rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rest-to-posed rigid transform of every joint: linear parts (T, J, 3, 3) and translations (T, J, 3), metres."""
-    rest_pos, rest_rot = character.skeleton.rest_world
-    R = quat.to_matrix(quat.multiply(world_rotations, quat.conjugate(rest_rot)[None]))
-    return R, positions - np.einsum("tjab,jb->tja", R, rest_pos)
+def joint_transforms(skeleton: Skeleton, positions: np.ndarray, world_rotations: np.ndarray) -> np.ndarray:
+    """Rest-to-posed transform of every joint (T, J, 12): ``R`` column-major then ``t`` (metres), the layout of
+    ``energy.joint_transforms`` (whose CasADi twin it equals), from posed positions (T, J, 3) and world
+    rotations (T, J, 4)."""
+    rest_pos, rest_rot = skeleton.rest_world
+    R = quat.to_matrix(quat.multiply(world_rotations, quat.conjugate(rest_rot)[None]))  # (T, J, a, c)
+    t = positions - np.einsum("tjab,jb->tja", R, rest_pos)
+    T, J = R.shape[:2]
+    return np.concatenate((R.transpose(0, 1, 3, 2).reshape(T, J, 9), t), axis=-1)
 
 
 def _weighted_points(character: Character, points: np.ndarray, vertex_ids: np.ndarray, homogeneous: bool) -> sparse.csr_matrix:
@@ -90,10 +94,10 @@ class BlendSkinner:
 
     def _stacked(self, positions: np.ndarray, world_rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Stacked transforms (4 J, 3 T) for points and linear parts (3 J, 3 T) for normals."""
-        R, t = joint_deltas(self.character, positions, world_rotations)
-        T, J = R.shape[:2]
-        lin = R.transpose(1, 3, 0, 2)  # (J, c, T, a): R[t, j, a, c]
-        full = np.concatenate((lin, t.transpose(1, 0, 2)[:, None]), axis=1).reshape(4 * J, 3 * T)
+        A = joint_transforms(self.character.skeleton, positions, world_rotations)
+        T, J = A.shape[:2]
+        lin = A[..., :9].reshape(T, J, 3, 3).transpose(1, 2, 0, 3)  # (J, c, T, a): column c of R, row a
+        full = np.concatenate((lin, A[..., 9:].transpose(1, 0, 2)[:, None]), axis=1).reshape(4 * J, 3 * T)
         return full, lin.reshape(3 * J, 3 * T)
 
     def vertices(self, positions: np.ndarray, world_rotations: np.ndarray) -> np.ndarray:

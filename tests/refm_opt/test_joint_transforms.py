@@ -1,11 +1,11 @@
-"""Rest-to-posed joint transforms: equal to NumPy skinning's joint deltas; the pullback is the exact gradient."""
+"""Rest-to-posed joint transforms: one (T, J, 12) layout, CasADi and NumPy twins equal; the pullback is exact."""
 
 import numpy as np
 
 from refm_opt import quaternion as quat
 from refm_opt.energy.joint_transforms import JointTransformMap, apply_columns, point_gradient
 from refm_opt.kinematics import forward_kinematics
-from refm_opt.skinning import joint_deltas
+from refm_opt.skinning import joint_transforms
 
 
 def _poses(skeleton, rng, T=3):
@@ -14,14 +14,20 @@ def _poses(skeleton, rng, T=3):
     return rot, skeleton.offsets[0] + 0.1 * rng.normal(size=(T, 3))
 
 
-def test_transforms_equal_the_joint_deltas_of_forward_kinematics(demo_target, rng):
-    ch = demo_target.character
-    rot, root = _poses(ch.skeleton, rng)
-    A = JointTransformMap(ch.skeleton).transforms(rot, root)
-    pos, world = forward_kinematics(ch.skeleton, rot, root)
-    R, t = joint_deltas(ch, pos, world)
-    v = rng.normal(size=(3, ch.skeleton.num_joints, 3))
-    np.testing.assert_allclose(apply_columns(A, v) + A[..., 9:], np.einsum("tjab,tjb->tja", R, v) + t, atol=1e-10)
+def test_casadi_and_numpy_transforms_are_equal_and_move_rest_points_with_their_joint(demo_target, rng):
+    sk = demo_target.skeleton
+    rot, root = _poses(sk, rng)
+    A = JointTransformMap(sk).transforms(rot, root)
+    pos, world = forward_kinematics(sk, rot, root)
+    np.testing.assert_allclose(joint_transforms(sk, pos, world), A, atol=1e-10)
+    # a point at a joint's rest position goes to its posed position; one along a bone turns with the joint
+    rest_pos, rest_rot = sk.rest_world
+    np.testing.assert_allclose(apply_columns(A, np.broadcast_to(rest_pos, A.shape[:2] + (3,))) + A[..., 9:], pos,
+                               atol=1e-10)
+    step = np.array([0.1, 0.0, 0.0])
+    moved = apply_columns(A, np.broadcast_to(rest_pos + step, A.shape[:2] + (3,))) + A[..., 9:] - pos
+    expected = quat.rotate(quat.multiply(world, quat.conjugate(rest_rot)[None]), np.broadcast_to(step, pos.shape))
+    np.testing.assert_allclose(moved, expected, atol=1e-10)
 
 
 def test_pullback_matches_central_differences(demo_target, rng):
