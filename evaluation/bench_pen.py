@@ -45,18 +45,17 @@ def main(argv: list[str] | None = None) -> None:
                 t = time.perf_counter()
                 pen = metric.evaluate(result.motion)
                 times.append(time.perf_counter() - t)
-            nq, nq_s = metric.num_query
+            nq = metric.num_query[0]
             rows.append({"character": name, "vertices": target.character.num_vertices, "query_vertices": nq,
                          "frames": result.motion.num_frames, "setup_s": setup, "best_s": min(times),
-                         "median_s": statistics.median(times), "pen": pen.pen, "pen_strict": pen.pen_strict,
-                         "rest_pen": pen.rest_pen, "rest_pen_strict": pen.rest_pen_strict})
+                         "median_s": statistics.median(times), **pen.as_dict()})
     for r in rows:
         print(json.dumps(r))
     print(f"\n{'character':28s} {'V':>6s} {'query':>6s} {'T':>4s} {'setup s':>8s} {'best s':>7s} {'median s':>9s} "
-          f"{'Pen':>6s} {'strict':>7s}")
+          f"{'limb Pen':>8s} {'strict':>7s} {'Pen':>6s}")
     for r in rows:
         print(f"{r['character']:28s} {r['vertices']:6d} {r['query_vertices']:6d} {r['frames']:4d} {r['setup_s']:8.3f} "
-              f"{r['best_s']:7.3f} {r['median_s']:9.3f} {r['pen']:6.3f} {r['pen_strict']:7.4f}")
+              f"{r['best_s']:7.3f} {r['median_s']:9.3f} {r['pen_limb']:8.4f} {r['pen_strict']:7.4f} {r['pen']:6.3f}")
 
 
 if __name__ == "__main__":

@@ -2,15 +2,18 @@
 
 For every (clip, preset) pair: the clip at 60 fps, frames ``--start`` to
 ``--start + --frames``, retargeted by ``--init``; then the direct solve with
-each E_pen formulation, with E_sem on and/or off (``--sem``). Prints one
-JSON line per solve and a table: time per solve with its breakdown (build,
-CasADi energy, of which E_sem, E_pen, neighbour search, line search), Pen,
-Pen strict, Curv before and after, Sem_sim after, and, with
+each E_pen formulation, with E_sem on and/or off (``--sem``), with each
+solver preset (``--solvers``). Prints one JSON line per solve and a table:
+time per solve with its breakdown (build, CasADi energy, of which E_sem,
+E_pen, neighbour search, line search), limb Pen, Pen strict, Pen, Curv and
+foot skate before and after, Sem_sim after, evaluations, steps taken and
+solves that took none, and, with
 ``--converged N``, the gap to the lowest energy found by ``solve_converged``
 on the first N pairs. Usage::
 
     python -m evaluation.bench_solver [--data DIR] [--clips 8] [--presets average,heavy] [--frames 60]
         [--formulations vertices,spheres] [--sem on,off] [--mask core22_limbs] [--converged 2]
+        [--solvers smoothed,adaptive,report] [--pen-rate 10]
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from tqdm import tqdm
 
 from refm_opt.data_paths import ensure_character_files, shared_clips, shared_data, spread
 from evaluation.metrics import MotionEvaluator
-from refm_opt.energy.config import EnergyConfig
+from refm_opt.energy.config import EnergyConfig, PenConfig
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.energy.pen_terms import pen_term_for
@@ -47,6 +50,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--formulations", default="vertices,spheres")
     ap.add_argument("--sem", default="on,off", help="E_sem on, off or both (on,off)")
     ap.add_argument("--mask", default="core22_limbs")
+    ap.add_argument("--pen-rate", type=float, default=PenConfig.rate, help="frames per second E_pen samples")
+    ap.add_argument("--solvers", default="smoothed", help="solver presets (refine_direct.SOLVER_PRESETS), comma-separated")
     ap.add_argument("--converged", type=int, default=0, help="converged reference on the first N pairs")
     ap.add_argument("--no-warmup", action="store_true",
                     help="time the first solve of each variant too (it pays the process's one-time torch/CasADi set-up)")
@@ -56,9 +61,10 @@ def main(argv: list[str] | None = None) -> None:
     clips = spread(shared_clips(data), args.clips)
     out_dir = Path(args.output).parent if args.output else Path(".")
     chars = ensure_character_files(data, out_dir / "characters")
-    base = DirectConfig()
-    variants = [(f, s) for f in args.formulations.split(",") for s in args.sem.split(",")]
-    if any(s not in ("on", "off") for _, s in variants):
+    base = DirectConfig(pen=PenConfig(rate=args.pen_rate))
+    variants = [(f, s, v) for f in args.formulations.split(",") for s in args.sem.split(",")
+                for v in args.solvers.split(",")]
+    if any(s not in ("on", "off") for _, s, _ in variants):
         raise SystemExit("--sem takes on, off or on,off")
     rows = []
     pairs = [(c, p) for c in clips for p in args.presets.split(",")]
@@ -77,10 +83,12 @@ def main(argv: list[str] | None = None) -> None:
         source = pair.source
         source_part = (source.skeleton, source.mapping, source.motion.frames(start, start + args.frames))
         before = ev.evaluate(motion, source_part)
-        for formulation, sem_switch in variants:
+        converged = None  # the reference of this pair, shared by the solver presets
+        for formulation, sem_switch, solver in variants:
             energy = EnergyConfig() if sem_switch == "on" else replace(EnergyConfig(), sem=0.0)
             sem, _ = semantic_model(pair, result.motion, energy)
-            config = replace(base, energy=energy, pen=replace(base.pen, formulation=formulation), mask=args.mask)
+            config = replace(base.with_solver(solver), energy=energy, pen=replace(base.pen, formulation=formulation),
+                             mask=args.mask)
             t = time.perf_counter()
             term = pen_term_for(pair.target.character, pair.target.mapping, config.pen)
             term_build = time.perf_counter() - t
@@ -88,8 +96,8 @@ def main(argv: list[str] | None = None) -> None:
             problem = direct_problem(pair, motion, config, term, sem, source_part[2])
             build = time.perf_counter() - t
             warmup = None
-            if not args.no_warmup and (formulation, sem_switch) not in warmed:  # untimed: one-time set-up
-                warmed.add((formulation, sem_switch))
+            if not args.no_warmup and (formulation, sem_switch, solver) not in warmed:  # untimed: one-time set-up
+                warmed.add((formulation, sem_switch, solver))
                 warmup = solve(direct_problem(pair, motion, config, term, sem, source_part[2]),
                                direction_provider(motion, config), config.solver).timings_s["total"]
             n0 = getattr(term, "neighbour_time_s", 0.0)
@@ -97,7 +105,8 @@ def main(argv: list[str] | None = None) -> None:
             res = solve(problem, direction_provider(motion, config), config.solver)
             after = ev.evaluate(res.motion, source_part)
             row = {"clip": Path(clip_path).name, "preset": preset, "formulation": formulation, "sem": sem_switch,
-                   "variant": formulation + ("+sem" if problem.semantic is not None else ""), "frames": motion.num_frames,
+                   "solver": solver, "frames": motion.num_frames,
+                   "variant": formulation + ("+sem" if problem.semantic is not None else "") + f" {solver}",
                    "mask": args.mask, "term_build_s": term_build, "build_s": build, "solve_s": res.timings_s["total"],
                    "energy_s": problem.timings["energy_s"], "pen_s": problem.timings["pen_s"],
                    "pen_wait_s": problem.timings["pen_wait_s"],
@@ -107,13 +116,16 @@ def main(argv: list[str] | None = None) -> None:
                    "steps": res.step_sizes, "energy": [res.energy_history[0], res.energy_history[-1]]}
             if warmup is not None:
                 row["warmup_solve_s"] = warmup
-            for k in ("pen", "pen_strict", "curv", "foot_skate", "sem_sim"):
+            for k in ("pen_limb", "pen_strict", "pen", "curv", "foot_skate", "foot_skate_weighted", "sem_sim"):
                 row[k] = [before[k], after[k]]
             if n < args.converged:
-                ref = solve_converged(direct_problem(pair, motion, config, term, sem, source_part[2]),
-                                      direction_provider(motion, config))
-                row["converged_energy"] = ref.energy_history[-1]
-                row["converged_s"] = ref.timings_s["total"]
+                key = (formulation, sem_switch)
+                if converged is None or converged[0] != key:  # one reference per energy, whatever the solver
+                    ref = solve_converged(direct_problem(pair, motion, config, term, sem, source_part[2]),
+                                          direction_provider(motion, config))
+                    converged = (key, ref.energy_history[-1], ref.timings_s["total"])
+                row["converged_energy"] = min(converged[1], res.energy_history[-1])
+                row["converged_s"] = converged[2]
             rows.append(row)
             print(json.dumps(row), flush=True)
     if args.output:
@@ -125,9 +137,10 @@ def _table(rows: list[dict]) -> None:
     def rel(v):
         return 100.0 * (np.mean([r[1] for r in v]) / max(np.mean([r[0] for r in v]), 1e-12) - 1.0)
 
-    print(f"\n{'variant':14s} {'n':>3s} {'solve s':>8s} {'median':>7s} {'build':>6s} {'CasADi':>7s} {'E_sem':>6s} "
-          f"{'E_pen':>6s} {'wait':>6s} {'neighb.':>7s} {'search':>7s} {'Pen':>7s} {'strict':>7s} {'Curv':>7s} {'Sem_sim':>13s} "
-          f"{'gap to conv.':>12s}")
+    print(f"\n{'variant':24s} {'n':>3s} {'solve s':>8s} {'median':>7s} {'build':>6s} {'CasADi':>7s} {'E_sem':>6s} "
+          f"{'E_pen':>6s} {'wait':>6s} {'neighb.':>7s} {'search':>7s} {'limb Pen':>8s} {'strict':>7s} {'Pen':>7s} "
+          f"{'Curv':>7s} {'skate':>7s} {'Sem_sim':>13s} "
+          f"{'gap to conv.':>12s} {'evals':>5s} {'steps':>5s} {'stalled':>7s}")
     for f in sorted({r["variant"] for r in rows}):
         sel = [r for r in rows if r["variant"] == f]
         mean = lambda k, sel=sel: statistics.mean(r[k] for r in sel)  # noqa: E731
@@ -136,19 +149,24 @@ def _table(rows: list[dict]) -> None:
         gap = f"{100 * statistics.mean(gaps):11.0f}%" if gaps else f"{'-':>12s}"
         sims = [r["sem_sim"] for r in sel if r["sem_sim"][0] is not None]
         sim = f"{np.mean([s[0] for s in sims]):.4f}>{np.mean([s[1] for s in sims]):.4f}" if sims else "-"
-        print(f"{f:14s} {len(sel):3d} {mean('solve_s'):8.3f} {statistics.median(r['solve_s'] for r in sel):7.3f} "
+        print(f"{f:24s} {len(sel):3d} {mean('solve_s'):8.3f} {statistics.median(r['solve_s'] for r in sel):7.3f} "
               f"{mean('build_s'):6.3f} {mean('energy_s'):7.3f} {mean('sem_s'):6.3f} {mean('pen_s'):6.3f} "
               f"{mean('pen_wait_s'):6.3f} {mean('neighbours_s'):7.3f} {mean('line_search_s'):7.3f} "
-              f"{rel([r['pen'] for r in sel]):+6.1f}% "
-              f"{rel([r['pen_strict'] for r in sel]):+6.1f}% {rel([r['curv'] for r in sel]):+6.1f}% {sim:>13s} {gap}")
+              f"{rel([r['pen_limb'] for r in sel]):+7.1f}% {rel([r['pen_strict'] for r in sel]):+6.1f}% "
+              f"{rel([r['pen'] for r in sel]):+6.1f}% {rel([r['curv'] for r in sel]):+6.1f}% "
+              f"{rel([r['foot_skate'] for r in sel]):+6.1f}% {sim:>13s} {gap} "
+              f"{mean('evaluations'):5.1f} {statistics.mean(len(r['steps']) for r in sel):5.2f} "
+              f"{sum(not r['steps'] for r in sel):7d}")
     warm = {r["variant"]: r["warmup_solve_s"] for r in rows if "warmup_solve_s" in r}
     if warm:
         print("untimed warm-up solve (first in the process, same pair as the first timed one): "
               + ", ".join(f"{k} {v:.3f} s" for k, v in sorted(warm.items())))
-    print("(Pen, strict, Curv: change of the mean over pairs from the initialisation; Sem_sim: initialisation > refined; "
+    print("(limb Pen, strict, Pen, Curv, skate (foot skate during the source's contacts): change of the mean over "
+          "pairs from the initialisation; Sem_sim: initialisation > refined; "
           "E_sem: time in the encoder, part of CasADi; E_pen: time evaluating E_pen, wait: of which after CasADi was done "
           "(the rest overlapped in the worker process); gap: share of the possible energy decrease the K-step solve "
-          "leaves, against the converged reference)")
+          "leaves, against the converged reference; evals: energy evaluations per solve; steps: steps accepted; "
+          "stalled: solves that took no step)")
 
 
 if __name__ == "__main__":

@@ -1,8 +1,8 @@
 """Dataset runs: many (source, target, method) pairs -> JSON lines -> tables with bootstrap intervals.
 
-``run_pairs`` retargets each pair with its method (``init``, ``init+refine``
-or ``init+refine@mask``, e.g. ``copy``, ``copy+direct`` or
-``copy+direct@all``; ``method_options``), measures it (``MotionEvaluator``) and
+``run_pairs`` retargets each pair with its method (``init``, ``init+refine``,
+``init+refine@mask``, any of them with ``/align``, e.g. ``copy``,
+``copy+direct``, ``copy+direct@all`` or ``copy/rest``; ``method_options``), measures it (``MotionEvaluator``) and
 appends one JSON line per pair; pairs already in the file are skipped, so an
 interrupted run resumes. ``refresh_rows`` recomputes chosen joint-space
 metrics of the rows already there, after such a metric's definition changed. ``summary_table`` gives the mean per method (and per
@@ -16,21 +16,22 @@ from __future__ import annotations
 import json
 import time
 from collections import defaultdict
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from evaluation.metrics import MotionEvaluator
-from evaluation.motion_metrics import curvature, foot_skating
+from evaluation.motion_metrics import curvature, foot_skating, foot_skating_weighted
 from refm_opt.io.atomic import atomic_write_text
 from refm_opt.errors import InputError
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.config import RetargetConfig
 from refm_opt.pipeline import RetargetOptions, retarget
 
-METRICS = ("pen", "pen_strict", "rest_pen", "rest_pen_strict", "curv", "foot_skate", "floor_pen", "sem_sim", "mse", "time_s")
+METRICS = ("pen_limb", "pen_strict", "pen", "rest_pen_limb", "rest_pen_strict", "rest_pen", "curv", "foot_skate",
+           "foot_skate_weighted", "floor_pen", "sem_sim", "mse", "time_s")
 
 
 @dataclass(frozen=True)
@@ -49,11 +50,14 @@ class Pair:
 
 
 def method_options(method: str, frames: str | None = None, fps: float | None = None) -> RetargetOptions:
-    """``RetargetOptions`` of a method name ``init[+refine][@mask]``, e.g. ``copy``, ``ik+direct``, ``copy+direct@all``."""
+    """``RetargetOptions`` of a method name ``init[+refine][@mask][/align]``, e.g. ``copy``, ``ik+direct``,
+    ``copy+direct@all``, ``copy/rest`` (the copy with ``--align rest``)."""
+    method, _, align = method.partition("/")
     spec, _, mask = method.partition("@")
     init, _, refine = spec.partition("+")
-    return RetargetOptions(init=init, refine=refine or "none", frames=frames, fps=fps,
-                           config=RetargetConfig().with_overrides(mask=mask or None))
+    options = RetargetOptions(init=init, refine=refine or "none", frames=frames, fps=fps,
+                              config=RetargetConfig().with_overrides(mask=mask or None))
+    return replace(options, align=align) if align else options
 
 
 def retarget_pair(clip, target, method: str, fps: float | None, max_frames: int | None):
@@ -106,8 +110,13 @@ def run_pairs(pairs: list[Pair], out_path: str | Path, fps: float | None = None,
     return read_rows(out_path)
 
 
-# Recomputable without the mesh metrics: (skeleton, mapping, motion, floor height) -> value.
-JOINT_METRICS = {"curv": lambda sk, m, motion, floor: curvature(sk, m, motion), "foot_skate": foot_skating}
+# Recomputable without the mesh metrics: (skeleton, mapping, motion, floor height, source) -> value, with
+# source = (skeleton, mapping, motion) of the source as retargeted.
+JOINT_METRICS = {
+    "curv": lambda sk, m, motion, floor, source: curvature(sk, m, motion),
+    "foot_skate": lambda sk, m, motion, floor, source: foot_skating(sk, m, motion, source),
+    "foot_skate_weighted": lambda sk, m, motion, floor, source: foot_skating_weighted(sk, m, motion, floor),
+}
 
 
 def refresh_rows(out_path: str | Path, names: list[str], fps: float | None = None,
@@ -134,8 +143,10 @@ def refresh_rows(out_path: str | Path, names: list[str], fps: float | None = Non
             clips.clear()
             clips[row["source"]] = load_clip(row["source"])
         result = retarget_pair(clips[row["source"]], tgt, row["method"], fps, max_frames)
+        src = result.pair.source
         for name in names:
-            row[name] = JOINT_METRICS[name](tgt.skeleton, result.pair.target.mapping, result.motion, floor)
+            row[name] = JOINT_METRICS[name](tgt.skeleton, result.pair.target.mapping, result.motion, floor,
+                                            (src.skeleton, src.mapping, src.motion))
     atomic_write_text(Path(out_path), "".join(json.dumps(r) + "\n" for r in rows))
     return rows
 

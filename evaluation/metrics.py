@@ -1,9 +1,11 @@
 """All metrics of a motion on a target character, as one JSON-ready dict.
 
-Keys: ``pen``, ``pen_strict``, ``rest_pen``, ``rest_pen_strict`` (the
-character's rest-pose floor), ``curv`` (m/s^2), ``mse`` (height-normalised,
-``None`` without ground truth), ``sem_sim`` (``None`` without an encoder),
-``foot_skate`` (m/s), ``floor_pen`` (m), ``frames``.
+Keys: ``pen_limb``, ``pen_strict`` (the headline Pen figures), ``pen``, and
+``rest_pen_limb``, ``rest_pen_strict``, ``rest_pen`` (the character's
+rest-pose floor), ``curv`` (m/s^2), ``mse`` (height-normalised, ``None``
+without ground truth), ``sem_sim`` (``None`` without an encoder),
+``foot_skate`` (m/s during the source's contacts, ``None`` without a
+source), ``foot_skate_weighted`` (m/s), ``floor_pen`` (m), ``frames``.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from evaluation.motion_metrics import (
     curvature,
     floor_penetration,
     foot_skating,
+    foot_skating_weighted,
     position_error,
     semantic_similarity,
 )
@@ -61,7 +64,8 @@ class MotionEvaluator:
         out["curv"] = curvature(sk, self.mapping, motion)
         out["mse"] = None if ground_truth is None else position_error(sk, self.mapping, motion, *ground_truth)
         out["sem_sim"] = semantic_similarity(self.encoder, source, (sk, self.mapping, motion))
-        out["foot_skate"] = foot_skating(sk, self.mapping, motion, self.floor)
+        out["foot_skate"] = foot_skating(sk, self.mapping, motion, source)
+        out["foot_skate_weighted"] = foot_skating_weighted(sk, self.mapping, motion, self.floor)
         out["floor_pen"] = floor_penetration(pen.lowest, self.floor)
         out["frames"] = motion.num_frames
         return out

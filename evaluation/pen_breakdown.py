@@ -71,9 +71,9 @@ def hit_kind_counts(metric: PenetrationMetric, hit_reference: np.ndarray) -> dic
 
 
 def _measure(metric: PenetrationMetric, motion) -> dict:
-    """One row's measurements: Pen, Pen strict and the hit kinds of ``motion``."""
+    """One row's measurements: limb Pen, Pen strict, Pen and the hit kinds of ``motion``."""
     result = metric.evaluate(motion, keep_flags=True)
-    return {"pen": result.pen, "pen_strict": result.pen_strict, "frames": motion.num_frames,
+    return {"pen_limb": result.pen_limb, "pen_strict": result.pen_strict, "pen": result.pen, "frames": motion.num_frames,
             "query_vertices": metric.num_query[0], "hits": hit_kind_counts(metric, result.hit_reference)}
 
 
@@ -164,14 +164,14 @@ def report(rows: list[dict], methods: list[str]) -> None:
     for kind in HIT_KINDS:
         line("all", kind, {m: sum(n for (_, k), n in per[m].items() if k == kind) for m in methods})
     line("all", "total", {m: sum(per[m].values()) for m in methods})
-    print(f"\n{'method':18s} {'pairs':>6s} {'Pen':>8s} {'vs base':>8s} {'strict':>8s} {'vs base':>8s}")
-    means = {m: {k: float(np.mean([r[k] for r in rows if r["method"] == m] or [np.nan])) for k in ("pen", "pen_strict")}
+    kinds = ("pen_limb", "pen_strict", "pen")
+    print(f"\n{'method':18s} {'pairs':>6s}" + "".join(f" {k:>10s} {'vs base':>8s}" for k in kinds))
+    means = {m: {k: float(np.mean([r[k] for r in rows if r["method"] == m and k in r] or [np.nan])) for k in kinds}
              for m in methods}
     for m in methods:
         print(json.dumps({"method": m, "pairs": pairs[m], **means[m]}))
-        change = {k: 100.0 * (means[m][k] / means[base][k] - 1.0) for k in ("pen", "pen_strict")}
-        print(f"{m:18s} {pairs[m]:6d} {means[m]['pen']:8.4f} {change['pen']:+7.1f}% {means[m]['pen_strict']:8.4f} "
-              f"{change['pen_strict']:+7.1f}%")
+        change = {k: 100.0 * (means[m][k] / means[base][k] - 1.0) for k in kinds}
+        print(f"{m:18s} {pairs[m]:6d}" + "".join(f" {means[m][k]:10.4f} {change[k]:+7.1f}%" for k in kinds))
     reach = reachable_shares(per[base])
     print(json.dumps({"reachable": reach}))
     print(f"reachable: a refinement that removed every 'other' hit of {base} and changed nothing else would lower its "
@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--data")
     ap.add_argument("--clips", default="8", help="number of clips spread over the shared set, or 'all'")
     ap.add_argument("--presets", default="average,heavy,petite_female,toddler", help="comma-separated, or 'all'")
-    ap.add_argument("--methods", default="copy,copy+direct", help="init[+refine][@mask] names; the first is the baseline")
+    ap.add_argument("--methods", default="copy,copy+direct", help="init[+refine][@mask][/align] names; the first is the baseline")
     ap.add_argument("--max-frames", type=int, default=120)
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--out", help="JSON lines file: rows are appended, and a rerun skips the pairs it holds")

@@ -23,7 +23,12 @@ Choices:
   nearest reference vertex lies on the open border of the remaining
   reference surface (edges used by one triangle only). The denominator is
   T x the strict query vertices.
-- Every result carries the character's rest-pose floor (both variants on
+- **Limb** Pen: the standard test with the arm (hand included) and leg
+  query groups only, as STaR scores it; the head group is left out, whose
+  hits are mostly the chin against the neck following head pitch, not
+  contact. Denominator: T x the limb query vertices. On a mesh without a
+  head group it equals Pen. Limb Pen and strict Pen are the headline figures.
+- Every result carries the character's rest-pose floor (every variant on
   the rest pose), since a character can score above zero standing still.
 
 Speed: per frame one KD-tree per body part, shared by all groups; a group
@@ -50,6 +55,8 @@ from refm_opt.processes import fork_available
 from refm_opt.skeleton import Character, Motion
 from refm_opt.skinning import BlendSkinner, skin_with_normals, vertex_normals
 
+LIMB_GROUPS = ("left_arm", "right_arm", "left_leg", "right_leg")  # the query groups of limb Pen
+
 
 @dataclass(frozen=True)
 class PenConfig:
@@ -71,14 +78,17 @@ class GroupSets:
 
 @dataclass(frozen=True)
 class PenResult:
-    """Pen and strict Pen over a clip, per frame, and the rest-pose floors."""
+    """Pen, strict Pen and limb Pen over a clip, per frame, and the rest-pose floors."""
 
     pen: float
     pen_strict: float
+    pen_limb: float
     per_frame: np.ndarray  # (T,)
     per_frame_strict: np.ndarray  # (T,)
+    per_frame_limb: np.ndarray  # (T,)
     rest_pen: float
     rest_pen_strict: float
+    rest_pen_limb: float
     penetrating: np.ndarray | None = field(default=None, repr=False)  # (T, V) bool if requested
     lowest: np.ndarray | None = field(default=None, repr=False)  # (T,) m, height of the lowest posed vertex
     # (T, N) int if requested: per query point (``PenetrationMetric.query_ids`` order) the nearest reference
@@ -87,8 +97,8 @@ class PenResult:
 
     def as_dict(self) -> dict:
         """JSON-ready scalars."""
-        return {"pen": self.pen, "pen_strict": self.pen_strict, "rest_pen": self.rest_pen,
-                "rest_pen_strict": self.rest_pen_strict}
+        return {"pen_limb": self.pen_limb, "pen_strict": self.pen_strict, "pen": self.pen,
+                "rest_pen_limb": self.rest_pen_limb, "rest_pen_strict": self.rest_pen_strict, "rest_pen": self.rest_pen}
 
 
 def _open_border(faces: np.ndarray, keep: np.ndarray) -> np.ndarray:
@@ -144,6 +154,7 @@ class PenetrationMetric:
         self.query_ids = np.concatenate([s.query for s in sets])  # (N,) vertex id of every query point
         self.query_group_index = np.concatenate([np.full(s.query.size, g) for g, s in enumerate(sets)])  # into groups
         self._strict_query = np.concatenate([s.strict_query for s in sets])
+        self._limb_query = np.isin(self.query_group_index, [k for k, g in enumerate(self.groups) if g in LIMB_GROUPS])
         self._borders = np.stack([s.border for s in sets])
         self._serves = {k: np.concatenate([np.full(s.query.size, k in s.parts) for s in sets]) for k in range(len(PARTS))}
         self._serves_strict = {k: np.concatenate([np.full(s.query.size, k in s.parts and k != s.junction) for s in sets])
@@ -157,13 +168,14 @@ class PenetrationMetric:
         self._rest_result = None
 
     @property
-    def num_query(self) -> tuple[int, int]:
-        """Query vertex counts (standard, strict)."""
+    def num_query(self) -> tuple[int, int, int]:
+        """Query vertex counts (standard, strict, limb)."""
         return (sum(s.query.size for s in self.groups.values()),
-                sum(int(s.strict_query.sum()) for s in self.groups.values()))
+                sum(int(s.strict_query.sum()) for s in self.groups.values()),
+                int(self._limb_query.sum()))
 
-    def _frame(self, verts: np.ndarray, normals: np.ndarray, hits: np.ndarray | None) -> tuple[int, int]:
-        """Penetrating counts (standard, strict) of one posed frame (V, 3); fills ``hits`` (N,) if given.
+    def _frame(self, verts: np.ndarray, normals: np.ndarray, hits: np.ndarray | None) -> tuple[int, int, int]:
+        """Penetrating counts (standard, strict, limb) of one posed frame (V, 3); fills ``hits`` (N,) if given.
 
         All groups' query points are searched together, one part at a time (nearest parts first);
         a part is searched only for the points it may serve and whose distance to its bounding
@@ -216,7 +228,7 @@ class PenetrationMetric:
         pen_s &= self._strict_query & ~self._borders[self.query_group_index, safe]
         if hits is not None:
             hits[:] = np.where(pen, near, -1)
-        return int(pen.sum()), int(pen_s.sum())
+        return int(pen.sum()), int(pen_s.sum()), int(np.count_nonzero(pen & self._limb_query))
 
     def evaluate_world(self, positions: np.ndarray, world_rotations: np.ndarray, keep_flags: bool = False) -> PenResult:
         """Pen of posed joints (T, J, 3) and (T, J, 4); ``keep_flags`` keeps the hits (``penetrating``, ``hit_reference``).
@@ -224,7 +236,7 @@ class PenetrationMetric:
         Frames are split between ``self.workers`` forked processes when there are enough of them.
         """
         T = positions.shape[0]
-        nq, nq_s = self.num_query
+        nq, nq_s, nq_l = self.num_query
         spans = np.array_split(np.arange(T), self.workers if T >= 8 * self.workers else 1)
         if len(spans) > 1 and fork_available():
             global _FORKED_METRIC
@@ -240,17 +252,19 @@ class PenetrationMetric:
         lowest = np.concatenate([p[2] for p in parts])
         per = counts[:, 0] / max(nq, 1)
         per_s = counts[:, 1] / max(nq_s, 1)
+        per_l = counts[:, 2] / max(nq_l, 1)
         rest = self.rest_floor()
         flags = None
         if hits is not None:
             flags = np.zeros((T, self.character.num_vertices), bool)
             flags[:, self.query_ids] = hits >= 0
-        return PenResult(float(per.mean()), float(per_s.mean()), per, per_s, rest[0], rest[1], flags, lowest, hits)
+        return PenResult(float(per.mean()), float(per_s.mean()), float(per_l.mean()), per, per_s, per_l,
+                         rest[0], rest[1], rest[2], flags, lowest, hits)
 
     def _count(self, positions: np.ndarray, world_rotations: np.ndarray, keep_flags: bool):
-        """Penetrating counts (T, 2) of posed frames, (T, N) hit references if asked, lowest vertex heights (T,)."""
+        """Penetrating counts (T, 3) of posed frames, (T, N) hit references if asked, lowest vertex heights (T,)."""
         T = positions.shape[0]
-        counts = np.zeros((T, 2), np.int64)
+        counts = np.zeros((T, 3), np.int64)
         lowest = np.zeros(T)
         hits = np.full((T, self.query_ids.size), -1, np.int32) if keep_flags else None
         chunk = 16  # skin a few frames at a time: bounded memory for long clips
@@ -266,12 +280,11 @@ class PenetrationMetric:
         pos, rot = motion_world(self.character.skeleton, motion)
         return self.evaluate_world(pos, rot, keep_flags)
 
-    def rest_floor(self) -> tuple[float, float]:
-        """(Pen, strict Pen) of the character's rest pose."""
+    def rest_floor(self) -> tuple[float, float, float]:
+        """(Pen, strict Pen, limb Pen) of the character's rest pose."""
         if self._rest_result is None:
-            nq, nq_s = self.num_query
-            c, cs = self._frame(self.character.vertices, self.rest_normals, None)
-            self._rest_result = (c / max(nq, 1), cs / max(nq_s, 1))
+            counts = self._frame(self.character.vertices, self.rest_normals, None)
+            self._rest_result = tuple(c / max(n, 1) for c, n in zip(counts, self.num_query))
         return self._rest_result
 
 
@@ -283,26 +296,29 @@ def _count_span(args):
     return _FORKED_METRIC._count(*args)
 
 
-def penetration_naive(metric: PenetrationMetric, positions: np.ndarray, world_rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Brute-force per-frame (Pen, strict Pen), (T,) each, with the definition of ``PenetrationMetric``.
+def penetration_naive(metric: PenetrationMetric, positions: np.ndarray,
+                      world_rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Brute-force per-frame (Pen, strict Pen, limb Pen), (T,) each, with the definition of ``PenetrationMetric``.
 
     For small meshes only: O(T x V^2) distances.
     """
     ch = metric.character
     verts, normals = skin_with_normals(ch, positions, world_rotations, metric.rest_normals)
-    nq, nq_s = metric.num_query
+    nq, nq_s, nq_l = metric.num_query
     T = positions.shape[0]
-    per, per_s = np.zeros(T), np.zeros(T)
+    per, per_s, per_l = np.zeros(T), np.zeros(T), np.zeros(T)
     for t in range(T):
         v, n = verts[t], normals[t]
-        for sets in metric.groups.values():
+        for group, sets in metric.groups.items():
             ref = np.concatenate([metric.part_index[k] for k in sets.parts])
             keep = metric.regions.parts[ref] != sets.junction
             for qi, q_id in enumerate(sets.query):
                 d = np.linalg.norm(v[ref] - v[q_id], axis=1)
                 r = ref[np.argmin(d)]
-                per[t] += np.dot(v[r] - v[q_id], n[r]) > 0
+                hit = np.dot(v[r] - v[q_id], n[r]) > 0
+                per[t] += hit
+                per_l[t] += hit and group in LIMB_GROUPS
                 if sets.strict_query[qi] and keep.any():
                     rs = ref[keep][np.argmin(d[keep])]
                     per_s[t] += (np.dot(v[rs] - v[q_id], n[rs]) > 0) and not sets.border[rs]
-    return per / max(nq, 1), per_s / max(nq_s, 1)
+    return per / max(nq, 1), per_s / max(nq_s, 1), per_l / max(nq_l, 1)

@@ -27,7 +27,7 @@ def configure_eval(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("motion", help="motion on the target's skeleton (.bvh, .glb, .gltf)")
     p.add_argument("--target", required=True, help="the skinned target character (.glb/.gltf)")
-    p.add_argument("--source", help="the source clip (for Sem_sim)")
+    p.add_argument("--source", help="the source clip, with the motion's frames (for Sem_sim and foot skating)")
     p.add_argument("--gt", help="ground-truth motion on the target (for MSE)")
     p.add_argument("--units", default="auto", help="BVH length unit of MOTION and GT")
     add_bvh_positions_option(p, "--bvh-positions", "BVH MOTION and GT")

@@ -66,8 +66,8 @@ def render_frames(
         for col, f in enumerate(frames_here):
             ax = axes[row, col]
             draw_mesh(ax, verts[col], character.faces, result.penetrating[col])
-            ax.set_title(f"{name}  frame {f}\nPen {result.per_frame[col]:.3f}  strict {result.per_frame_strict[col]:.3f}",
-                         fontsize=8)
+            ax.set_title(f"{name}  frame {f}\nlimb Pen {result.per_frame_limb[col]:.3f}  "
+                         f"strict {result.per_frame_strict[col]:.3f}  Pen {result.per_frame[col]:.3f}", fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
@@ -78,14 +78,16 @@ def render_frames(
 
 
 def plot_pen_over_time(results: dict[str, PenResult], fps: float, path: str | Path, title: str = "") -> None:
-    """Pen and strict Pen per frame for each method, with the rest-pose floors as dotted lines."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharex=True)
+    """Limb Pen, strict Pen and Pen per frame for each method, with the rest-pose floors as dotted lines."""
+    fig, axes = plt.subplots(1, 3, figsize=(16, 3.6), sharex=True)
     for name, r in results.items():
         t = np.arange(r.per_frame.size) / fps
-        line, = axes[0].plot(t, r.per_frame, label=f"{name} (mean {r.pen:.3f})")
+        line, = axes[0].plot(t, r.per_frame_limb, label=f"{name} (mean {r.pen_limb:.4f})")
         axes[1].plot(t, r.per_frame_strict, color=line.get_color(), label=f"{name} (mean {r.pen_strict:.4f})")
+        axes[2].plot(t, r.per_frame, color=line.get_color(), label=f"{name} (mean {r.pen:.3f})")
     any_r = next(iter(results.values()))
-    for ax, floor, what in ((axes[0], any_r.rest_pen, "Pen"), (axes[1], any_r.rest_pen_strict, "Pen strict")):
+    for ax, floor, what in ((axes[0], any_r.rest_pen_limb, "limb Pen"), (axes[1], any_r.rest_pen_strict, "Pen strict"),
+                            (axes[2], any_r.rest_pen, "Pen")):
         ax.axhline(floor, color="grey", linestyle=":", label=f"rest-pose floor {floor:.3f}")
         ax.set_xlabel("time (s)")
         ax.set_ylabel(what)

@@ -19,21 +19,21 @@ from refm_opt.data_paths import ensure_character_files, shared_clips, shared_dat
 from evaluation.dataset import Pair, deltas_table, paired_deltas, refresh_rows, run_pairs, summary_table
 from evaluation.script import run_script
 
-DELTA_METRICS = ("pen", "pen_strict", "curv", "foot_skate", "floor_pen", "sem_sim")
+DELTA_METRICS = ("pen_limb", "pen_strict", "pen", "curv", "foot_skate", "foot_skate_weighted", "floor_pen", "sem_sim")
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", required=True)
     ap.add_argument("--data")
-    ap.add_argument("--methods", default="copy", help="comma-separated init[+refine][@mask] names")
+    ap.add_argument("--methods", default="copy", help="comma-separated init[+refine][@mask][/align] names")
     ap.add_argument("--baseline", default="copy")
     ap.add_argument("--max-frames", type=int, default=120, help="first N frames of each clip (after --fps)")
     ap.add_argument("--fps", type=float, default=30.0, help="resample clips to this rate first")
     ap.add_argument("--clips", type=int, help="only N clips spread over the shared set (default: all)")
     ap.add_argument("--quaternius", action="store_true", help="also the two Quaternius characters")
-    ap.add_argument("--refresh", help="comma-separated joint-space metrics (curv, foot_skate) to recompute for the "
-                                      "rows already in DIR, after their definition changed")
+    ap.add_argument("--refresh", help="comma-separated joint-space metrics (curv, foot_skate, foot_skate_weighted) to "
+                                      "recompute for the rows already in DIR, after their definition changed")
     args = ap.parse_args(argv)
     data = shared_data(args.data)
     out = Path(args.output)

@@ -25,7 +25,8 @@ EXIT_BAD_INPUT = 2
 
 def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     from refm_opt.pipeline import INITIALISERS, REFINERS
-    from refm_opt.refine_direct import DirectConfig
+    from refm_opt.refine_direct import SOLVER_PRESETS, DirectConfig
+    from refm_opt.reference_pose import ALIGNMENTS, DEFAULT_ALIGNMENT
     from refm_opt.energy.problem import MASKS
     from refm_opt.solver import SolverConfig
 
@@ -44,9 +45,17 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
                    help="pose the source's T-pose reference is built from (default auto)")
     p.add_argument("--target-base", default="auto", choices=("auto", "rest", "first"),
                    help="pose the target's T-pose reference is built from (default auto)")
+    p.add_argument("--align", default=DEFAULT_ALIGNMENT, choices=ALIGNMENTS,
+                   help="how bones correspond between the rigs' rests: swing (each rig's bones swung onto the "
+                        "canonical T-pose), rest (rotations relative to each rig's own rest, the plain rotation "
+                        "copy) or matched (rest where the two rests agree within 15 degrees, swing where not); "
+                        f"default {DEFAULT_ALIGNMENT}")
     p.add_argument("--animation", default="0", help="glTF or FBX source: animation (FBX: take) index or name")
     p.add_argument("--steps", type=int,
                    help=f"--refine direct: at most K solver steps (default {SolverConfig.steps}; overrides --config)")
+    p.add_argument("--solver", choices=tuple(SOLVER_PRESETS),
+                   help="--refine direct: solver preset (default adaptive; report: the report's grid of steps on the "
+                        "raw gradient; smoothed: that grid on the time-smoothed gradient; overrides --config)")
     p.add_argument("--mask", choices=MASKS,
                    help=f"--refine direct: the joints it may change (default {DirectConfig.mask}: arm and leg chains; "
                         "overrides --config)")
@@ -73,9 +82,9 @@ def _options(args: argparse.Namespace):
         init=args.init, refine=args.refine, fps=None if args.fps is None else check_fps(args.fps, where="--fps"),
         frames=args.frames, source_map=args.source_map,
         target_map=args.target_map, source_units=args.source_units, target_units=args.target_units,
-        source_base=args.source_base, target_base=args.target_base, animation=args.animation,
+        source_base=args.source_base, target_base=args.target_base, align=args.align, animation=args.animation,
         source_bvh_positions=args.bvh_positions, target_bvh_positions=args.target_bvh_positions,
-        config=config.with_overrides(args.steps, args.mask),
+        config=config.with_overrides(args.steps, args.mask, args.solver),
     )
 
 
@@ -227,15 +236,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
         rows.append((name, report["metrics"]["final"] if "metrics" in report else None, elapsed))
         sem_note = report.get("energy", {}).get("sem", sem_note)
     if all(m is not None for _, m, _ in rows):
-        print(f"{'method':12s} {'Pen':>7s} {'Pen strict':>10s} {'Curv m/s2':>10s} {'foot skate':>10s} {'Sem_sim':>8s} "
-              f"{'time s':>7s}")
+        print(f"{'method':12s} {'limb Pen':>8s} {'Pen strict':>10s} {'Pen':>7s} {'Curv m/s2':>10s} {'foot skate':>10s} "
+              f"{'Sem_sim':>8s} {'time s':>7s}")
         for name, m, elapsed in rows:
             sim = "-" if m["sem_sim"] is None else f"{m['sem_sim']:.4f}"
-            print(f"{name:12s} {m['pen']:7.4f} {m['pen_strict']:10.4f} {m['curv']:10.3f} {m['foot_skate']:10.3f} {sim:>8s} "
-                  f"{elapsed:7.2f}")
+            skate = "-" if m["foot_skate"] is None else f"{m['foot_skate']:.3f}"
+            print(f"{name:12s} {m['pen_limb']:8.4f} {m['pen_strict']:10.4f} {m['pen']:7.4f} {m['curv']:10.3f} "
+                  f"{skate:>10s} {sim:>8s} {elapsed:7.2f}")
         m = rows[0][1]
-        print(f"(rest-pose floor of the character: Pen {m['rest_pen']:.4f}, strict {m['rest_pen_strict']:.4f}; "
-              f"E_sem {sem_note})")
+        print(f"(rest-pose floor of the character: limb Pen {m['rest_pen_limb']:.4f}, strict {m['rest_pen_strict']:.4f}, "
+              f"Pen {m['rest_pen']:.4f}; foot skate: m/s during the source's foot contacts; E_sem {sem_note})")
     for path in written:
         print(f"wrote {path}")
     print(f"outputs written to {out.resolve()}")

@@ -41,9 +41,10 @@ class RetargetConfig:
     init: InitConfig = InitConfig()
     refine: DirectConfig = DirectConfig()
 
-    def with_overrides(self, steps: int | None = None, mask: str | None = None) -> "RetargetConfig":
-        """The config with the command line's ``--steps`` and ``--mask`` where given."""
-        refine = self.refine
+    def with_overrides(self, steps: int | None = None, mask: str | None = None,
+                       solver: str | None = None) -> "RetargetConfig":
+        """The config with the command line's ``--solver`` (a preset), ``--steps`` and ``--mask`` where given."""
+        refine = self.refine if solver is None else self.refine.with_solver(solver)
         if steps is not None:
             refine = replace(refine, solver=replace(refine.solver, steps=steps))
         if mask is not None:

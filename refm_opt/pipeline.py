@@ -24,6 +24,7 @@ from refm_opt.io.fbx_write import fbx_bytes
 from refm_opt.io.gltf_write import glb_bytes
 from refm_opt.io.loaders import LoadedClip, LoadedTarget, load_clip, load_target
 from refm_opt.mapping.rig_mapping import map_rig
+from refm_opt.reference_pose import DEFAULT_ALIGNMENT
 from refm_opt.plugins import ReportContext, registry
 from refm_opt.resample import parse_frame_range, resample
 from refm_opt.refine_direct import refine_direct
@@ -56,6 +57,7 @@ class RetargetOptions:
     target_units: str | float = "auto"
     source_base: str = "auto"
     target_base: str = "auto"
+    align: str = DEFAULT_ALIGNMENT  # how the reference poses are made (``reference_pose.ALIGNMENTS``)
     animation: int | str = 0
     source_bvh_positions: str = "auto"
     target_bvh_positions: str = "auto"
@@ -168,7 +170,7 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
     source = Rig(clip.skeleton, map_rig(clip.skeleton, options.source_map, clip.path), None, motion, str(clip.path))
     tgt_rig = Rig(target.skeleton, map_rig(target.skeleton, options.target_map, target.path), target.character,
                   target.motion, str(target.path))
-    pair = prepare_pair(source, tgt_rig, options.source_base, options.target_base)
+    pair = prepare_pair(source, tgt_rig, options.source_base, options.target_base, options.align)
     t_prep = time.perf_counter()
     _log_preparation(clip, target, motion, pair, t_prep - t0)
     canon, yaw = canonicalise(source.skeleton, motion, source.mapping, pair.source_ref.forward_local)
@@ -192,7 +194,8 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
         "frames": out.num_frames,
         "fps": out.fps,
         "heading_deg": float(yaw * 180.0 / 3.141592653589793),
-        "reference_pose": {"source": pair.source_ref.base, "target": pair.target_ref.base},
+        "reference_pose": {"source": pair.source_ref.base, "target": pair.target_ref.base, "align": options.align,
+                           "aligned": {"source": pair.source_ref.align, "target": pair.target_ref.align}},
         "timings_s": {"prepare": t_prep - t0, "init": t_init - t_prep, "refine": t_refine - t_init},
         "mapping": mapping_report(pair),
         "bvh_positions": {side: None if loaded.bvh_positions is None else loaded.bvh_positions.report()

@@ -13,6 +13,22 @@ relative to the parent as the rig defines it. Joints without a direction
 child keep their nearest mapped ancestor's correction; joints the mapping
 does not know keep their base local rotation.
 
+Alignments (``ALIGNMENTS``, ``--align``; a pair's two references are made
+alike, ``rig.prepare_pair``): ``swing`` is the reference described above.
+``rest`` stops after the turn to face +Z, so the reference is the base pose
+itself and a copy transfers each bone's rotation relative to its own rig's
+rest: the report's plain rotation copy, generalised to rigs whose
+bone-local axes differ (with equal rests and axes it *is* that copy); where
+the two rests differ (arms lowered in one, an A-pose) it keeps that
+difference in every frame. ``matched`` swings only the bones whose
+directions in the two faced base poses differ by more than
+``MATCH_TOLERANCE_DEG``: where the rests agree (a spine curve, arms a few
+degrees off horizontal) it is the rotation copy, where they do not (an
+A-pose against a T-pose) the swing. A base pose that is not a standing pose
+(a zero pose with the legs up) means nothing to copy relative to, so a
+pair with one gets ``swing`` references under every alignment
+(``ReferencePose.align`` says which was made).
+
 Canonical frame: +X is the character's left, +Y up, +Z forward.
 """
 
@@ -31,6 +47,9 @@ from refm_opt.skeleton import Motion, Skeleton
 
 LEFT, UP, FORWARD = np.eye(3)
 BASE_POLICIES = ("auto", "rest", "first")
+ALIGNMENTS = ("swing", "rest", "matched")  # how a pair's references are made from their base poses (module notes)
+MATCH_TOLERANCE_DEG = 15.0  # ``matched``: bones whose faced base directions differ by more than this are swung
+DEFAULT_ALIGNMENT = "swing"  # chosen by ``evaluation.bench_align``'s rule (README, "How copying works")
 # Bones that must have a length: the arm and leg chains.
 LIMB_SEGMENTS = tuple(f"{s}{j}" for s in SIDES for j in ("UpLeg", "Leg", "Arm", "ForeArm"))
 
@@ -69,6 +88,7 @@ class ReferencePose:
     hips_height : float, metres, height of the hips above the lowest foot joint.
     forward_local : (3,) float, the hips' local axis that points forward (+Z) in the reference.
     base : str, ``"rest"`` or ``"first-frame"``: which pose it was built from.
+    align : str, the alignment made (``ALIGNMENTS``; module notes).
     """
 
     world_rotations: np.ndarray
@@ -77,6 +97,7 @@ class ReferencePose:
     hips_height: float
     forward_local: np.ndarray
     base: str
+    align: str = "swing"
 
 
 def direction_children(a: RigMapping, b: RigMapping | None = None) -> dict[str, str]:
@@ -181,29 +202,9 @@ def _swing(d: np.ndarray, target: np.ndarray, flip_above_deg: float = 150.0) -> 
     return quat.multiply(quat.between_vectors(quat.rotate(flip, d), target), flip)
 
 
-def reference_pose(
-    skeleton: Skeleton,
-    mapping: RigMapping,
-    directions: dict[str, str],
-    base_local: np.ndarray,
-    base_root: np.ndarray,
-    base_name: str = "rest",
-    source: str | None = None,
-) -> ReferencePose:
-    """Build the T-pose reference of a rig from a base pose.
-
-    Parameters
-    ----------
-    skeleton, mapping : the rig and its canonical mapping.
-    directions : canonical joint -> canonical direction child (``direction_children``).
-    base_local : (J, 4) float, local rotations of the base pose.
-    base_root : (3,) float, metres, root position of the base pose.
-
-    Raises
-    ------
-    InputError when a bone used for alignment has zero length.
-    """
-    topo = topology()
+def faced_pose(skeleton: Skeleton, mapping: RigMapping, base_local: np.ndarray,
+               base_root: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Joint positions (J, 3) and world rotations (J, 4) of a base pose turned to face +Z (root kept in place)."""
     pos, wrot = forward_kinematics(skeleton, base_local[None], base_root[None], None)
     pos, wrot = pos[0], wrot[0]
     up, left = _body_frame(pos, mapping)
@@ -215,8 +216,62 @@ def reference_pose(
         fwd = np.cross(left, up)
         frame = np.stack((left, up, fwd), axis=1)  # columns: the rig's body axes
         body = quat.from_matrix(frame.T)
-    wrot = quat.multiply(body, wrot)
-    pos = quat.rotate(body, pos - pos[0]) + pos[0]
+    return quat.rotate(body, pos - pos[0]) + pos[0], quat.multiply(body, wrot)
+
+
+def swung_bones(source: tuple[np.ndarray, RigMapping], target: tuple[np.ndarray, RigMapping],
+                directions: dict[str, str], align: str) -> frozenset[str] | None:
+    """The canonical bones a pair's references swing under ``align`` (None: every bone; module notes).
+
+    ``source`` and ``target``: (faced base positions (J, 3), mapping) of each rig (``faced_pose``).
+    """
+    if align not in ALIGNMENTS:
+        raise InputError(f"unknown --align {align!r}; known: {', '.join(ALIGNMENTS)}")
+    if align == "swing" or not all(is_standing_pose(pos, m) for pos, m in (source, target)):
+        return None
+    if align == "rest":
+        return frozenset()
+    (ps, ms), (pt, mt) = source, target
+    cos_tol = np.cos(np.deg2rad(MATCH_TOLERANCE_DEG))
+    swung = set()
+    for name, child in directions.items():
+        ds = _unit(ps[ms.rig_index(child)] - ps[ms.rig_index(name)])
+        dt = _unit(pt[mt.rig_index(child)] - pt[mt.rig_index(name)])
+        if np.dot(ds, dt) < cos_tol:
+            swung.add(name)
+    return frozenset(swung)
+
+
+def reference_pose(
+    skeleton: Skeleton,
+    mapping: RigMapping,
+    directions: dict[str, str],
+    base_local: np.ndarray,
+    base_root: np.ndarray,
+    base_name: str = "rest",
+    source: str | None = None,
+    swung: frozenset[str] | None = None,
+    align: str = "swing",
+) -> ReferencePose:
+    """Build the reference of a rig from a base pose (module notes): turned to face +Z, then each bone of
+    ``swung`` (None: every one) swung onto its canonical T-pose direction.
+
+    Parameters
+    ----------
+    skeleton, mapping : the rig and its canonical mapping.
+    directions : canonical joint -> canonical direction child (``direction_children``).
+    base_local : (J, 4) float, local rotations of the base pose.
+    base_root : (3,) float, metres, root position of the base pose.
+    source : the rig's file, for errors.
+    swung : canonical joints whose bones are swung (``swung_bones``), None for all.
+    align : the alignment's name, recorded in the result.
+
+    Raises
+    ------
+    InputError when a bone used for alignment has zero length (whether swung or not).
+    """
+    topo = topology()
+    pos, wrot = faced_pose(skeleton, mapping, base_local, base_root)
 
     J = skeleton.num_joints
     # Accumulated world correction per rig joint: a mapped joint first takes
@@ -246,7 +301,10 @@ def reference_pose(
                     source,
                     f"joint {skeleton.names[j]!r}",
                 )
-            correction[j] = quat.multiply(_swing(quat.rotate(inherited, d), CANONICAL_DIRECTIONS[name]), inherited)
+            if swung is None or name in swung:
+                correction[j] = quat.multiply(_swing(quat.rotate(inherited, d), CANONICAL_DIRECTIONS[name]), inherited)
+            else:
+                correction[j] = quat.identity()  # kept at its faced base rotation, whatever its parent's swing
         else:
             correction[j] = inherited
     mapped = np.zeros(J, bool)
@@ -268,4 +326,4 @@ def reference_pose(
     if hips_height <= 1e-6:
         raise InputError("the hips are not above the feet in the reference pose", source)
     forward_local = quat.rotate(quat.conjugate(ref_world[g("Hips")]), FORWARD)
-    return ReferencePose(ref_world, ref_local, ref_pos, hips_height, forward_local, base_name)
+    return ReferencePose(ref_world, ref_local, ref_pos, hips_height, forward_local, base_name, align)

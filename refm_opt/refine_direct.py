@@ -23,7 +23,12 @@ Direction: the negative gradient low-passed over time (Gaussian,
 descent direction, but one that moves limbs smoothly instead of frame by
 frame (raw E_pen gradients are sparse over frames and raise E_curv at first
 order). Steps are scaled so that the largest quaternion change is the step
-size (``SolverConfig.normalise = "max"``).
+size (``SolverConfig.normalise = "max"``). The step itself comes from the
+adaptive line search (``solver.adaptive_step``): a trial step, shorter ones
+where it does not descend, one model step where it does. ``--solver``
+names the presets (``SOLVER_PRESETS``): ``adaptive`` (the default),
+``smoothed`` (the same direction on the report's grid of step sizes, the
+default before) and ``report`` (the report's raw gradient on that grid).
 
 Clip length: clips of up to ``window_frames`` frames are solved whole; longer
 ones in windows of that length overlapping by ``overlap_frames``, each solved
@@ -76,13 +81,24 @@ PROGRESS_WINDOWS = 10  # show a progress bar from this many windows on
 PARALLEL_WINDOWS = 24  # solve windows in worker processes from this many windows on (worth their start-up)
 
 
+# Named solvers: (temporal_sigma_s, SolverConfig). ``report``: the report's raw projected gradient, RMS
+# normalised, on the grid A = {0, 0.02, 0.05, 0.1}; ``smoothed``: the gradient low-passed over time and
+# max-normalised, on the same grid; ``adaptive``: ``smoothed`` with the adaptive line search.
+SOLVER_PRESETS = {
+    "report": (0.0, SolverConfig(normalise="rms")),
+    "smoothed": (10.0 / 60.0, SolverConfig(normalise="max")),
+    "adaptive": (10.0 / 60.0, SolverConfig(normalise="max", line_search="adaptive")),
+    "quasi-newton": (10.0 / 60.0, SolverConfig(normalise="max", line_search="adaptive", memory=3)),
+}
+
+
 @dataclass(frozen=True)
 class DirectConfig:
     """Settings of the direct refinement: the energy weights, the solver, E_pen, the editable joints
     (``mask``, one of ``energy.problem.MASKS``, checked here once) and the windows."""
 
     energy: EnergyConfig = EnergyConfig()
-    solver: SolverConfig = SolverConfig(normalise="max")
+    solver: SolverConfig = SOLVER_PRESETS["adaptive"][1]
     mask: str = "core22_limbs"
     pen: PenConfig = PenConfig()
     temporal_sigma_s: float = 10.0 / 60.0
@@ -90,6 +106,13 @@ class DirectConfig:
     overlap_frames: int = 40
     solve_fps: float = 60.0  # clips above this rate are solved at it and the correction carried back
     jobs: int = 0  # worker processes for clips of PARALLEL_WINDOWS windows or more (0: one per core; 1: none)
+
+    def with_solver(self, name: str) -> "DirectConfig":
+        """This config with the solver preset ``name`` (``SOLVER_PRESETS``): its direction smoothing and solver."""
+        if name not in SOLVER_PRESETS:
+            raise InputError(f"unknown --solver {name!r}; known: {', '.join(SOLVER_PRESETS)}")
+        sigma, solver = SOLVER_PRESETS[name]
+        return replace(self, temporal_sigma_s=sigma, solver=replace(solver, steps=self.solver.steps))
 
     def __post_init__(self) -> None:
         if self.mask not in MASKS:

@@ -8,8 +8,11 @@ the editable mask and the window's source embeddings); a provider that
 needs no gradient makes the loop evaluate none (value-only evaluations
 throughout). The loop projects
 it on each quaternion's tangent space and onto the editable joints,
-normalises it over the clip, tries the step sizes A = {0, 0.02, 0.05, 0.1}
-and keeps the candidate of lowest energy; it stops when 0 wins. The
+normalises it over the clip and searches a step along it: ``grid`` (the
+report's) tries the step sizes A = {0, 0.02, 0.05, 0.1} and keeps the
+candidate of lowest energy; ``adaptive`` (``adaptive_step``) tries one
+step, shorter ones where it does not descend and one model step where it
+does. Either stops when no candidate is below the current energy. The
 candidate after a step is ``Pi(m) = M * quatnorm(m) + (1 - M) * m0``, so
 energies never increase and non-editable joints stay bit-identical to the
 initialisation.
@@ -31,6 +34,7 @@ from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Motion, Skeleton
 
 log = logging.getLogger(__name__)
+LINE_SEARCHES = ("grid", "adaptive")
 @dataclass(frozen=True)
 class SolverConfig:
     """The report's solver settings."""
@@ -38,12 +42,26 @@ class SolverConfig:
     steps: int = 4
     step_sizes: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1)
     normalise: str = "rms"  # "rms": unit RMS over editable samples; "max": the largest quaternion change is 1
+    line_search: str = "grid"  # "grid": every step size, keep the lowest; "adaptive": see ``adaptive_step``
+    initial_step: float = 0.1  # adaptive: the first step tried
+    min_step: float = 0.002  # adaptive: no step below this is tried
+    max_step: float = 0.2  # adaptive: no step above this is tried
+    backtracks: int = 4  # adaptive: at most this many shorter steps after a trial that does not descend
+    memory: int = 0  # quasi-Newton: (step, gradient change) pairs kept; 0: the provider's direction alone
 
     def __post_init__(self) -> None:
         if self.normalise not in ("rms", "max"):
             raise InputError(f"normalise must be 'rms' or 'max', got {self.normalise!r}")
+        if self.line_search not in LINE_SEARCHES:
+            raise InputError(f"line_search must be one of {', '.join(LINE_SEARCHES)}, got {self.line_search!r}")
         if not self.step_sizes or min(self.step_sizes) < 0:
             raise InputError(f"step_sizes must be non-negative numbers, got {self.step_sizes!r}")
+        if self.memory < 0 or (self.memory and self.line_search != "adaptive"):
+            raise InputError(f"memory must be >= 0 and needs the adaptive line search, got {self.memory} with "
+                             f"{self.line_search!r}")
+        if not (0 < self.min_step <= self.initial_step <= self.max_step and self.backtracks >= 0):
+            raise InputError(f"the adaptive steps need 0 < min_step <= initial_step <= max_step and backtracks >= 0, "
+                             f"got {self.min_step}, {self.initial_step}, {self.max_step} and {self.backtracks}")
 
 
 @dataclass(frozen=True)
@@ -121,9 +139,11 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
     reason = "max_steps"
     n_evals = 1
     line_search = 0.0
+    pairs: list[tuple[np.ndarray, np.ndarray, float]] = []  # quasi-Newton memory (s, y, 1 / s.y)
     for step in range(config.steps):
-        d = provider(StepContext(step, rot, grad, problem.initial, problem.skeleton, problem.mapping,
-                                 problem.editable_mask, problem.sem_target))
+        context = StepContext(step, rot, grad, problem.initial, problem.skeleton, problem.mapping,
+                              problem.editable_mask, problem.sem_target)
+        d = quasi_newton_direction(provider, context, pairs) if pairs else provider(context)
         d = quat.tangent_project(d, rot)
         d[:, ~problem.editable_mask] = 0.0
         norms = np.sqrt(np.sum(d[:, problem.editable_mask] ** 2, axis=-1))
@@ -132,24 +152,30 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
             reason = "zero_direction"
             break
         d /= scale
-        best = (energy, terms, rot, 0.0)
         t_search = time.perf_counter()
-        for a in config.step_sizes:
-            if a == 0.0:
-                continue
-            cand = problem.project(rot + a * d)
-            e, t, _ = problem.evaluate(cand, need_gradient=False)
-            n_evals += 1
-            if e < best[0]:
-                best = (e, t, cand, a)
+        trial = _candidates(problem, rot, d)
+        if config.line_search == "grid":
+            best, n = grid_step(trial, energy, config.step_sizes)
+        else:
+            slope = float(np.sum(grad * d)) if grad is not None else None
+            if pairs:  # the quasi-Newton step's own length first: a = 1 in its units is ``scale`` in these
+                first = float(np.clip(scale, config.min_step, config.max_step))
+            else:
+                first = config.initial_step if not accepted else min(config.max_step, GROWTH * accepted[-1])
+            best, n = adaptive_step(trial, energy, slope, first, config)
+        n_evals += n
         line_search += time.perf_counter() - t_search
-        if best[3] == 0.0:
+        if best is None:
             reason = "no_improvement"
             break
-        energy, terms, rot, a = best
+        energy, terms, new_rot, a = best
         if with_gradient and step + 1 < config.steps:  # the last step's gradient would go unused
-            _, _, grad = problem.evaluate(rot)
+            _, _, new_grad = problem.evaluate(new_rot)
             n_evals += 1
+            if config.memory:
+                pairs = _remember(pairs, rot, grad, new_rot, new_grad, problem.editable_mask, config.memory)
+            grad = new_grad
+        rot = new_rot
         energies.append(energy)
         term_hist.append(terms)
         accepted.append(a)
@@ -159,6 +185,109 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
               accepted, energies[0], energies[-1], reason, n_evals, time.perf_counter() - t0)
     return SolveResult(motion, energies, term_hist, accepted, reason,
                        {"total": time.perf_counter() - t0, "energy_evaluations": n_evals, "line_search": line_search})
+
+
+def _remember(pairs: list, rot: np.ndarray, grad: np.ndarray, new_rot: np.ndarray, new_grad: np.ndarray,
+              mask: np.ndarray, memory: int) -> list:
+    """The quasi-Newton memory with the pair of this step: s = the rotation change, y = the change of the
+    tangent-projected gradient (T, J, 4 each, zero off the ``mask`` joints), kept where s.y > 0 (curvature)."""
+    s = np.where(mask[None, :, None], new_rot - rot, 0.0)
+    y = np.where(mask[None, :, None], quat.tangent_project(new_grad, new_rot) - quat.tangent_project(grad, rot), 0.0)
+    sy = float(np.sum(s * y))
+    if sy <= 1e-12 * np.sqrt(float(np.sum(s * s)) * float(np.sum(y * y))):
+        return pairs
+    return (pairs + [(s, y, 1.0 / sy)])[-memory:]
+
+
+def quasi_newton_direction(provider: DirectionProvider, context: StepContext, pairs: list) -> np.ndarray:
+    """L-BFGS two-loop direction (T, J, 4) from ``pairs`` (``_remember``), with the provider as the initial
+    inverse Hessian: ``H0 q = -gamma provider(q)`` (the time smoothing for ``SmoothedGradient``), ``gamma =
+    s.y / y.H0 y`` of the newest pair. Falls back to the provider's own direction if the result does not descend."""
+    from dataclasses import replace
+
+    grad = context.gradient
+    q = quat.tangent_project(grad, context.rotations)
+    q = np.where(context.editable_mask[None, :, None], q, 0.0)
+    alphas = []
+    for s, y, rho in reversed(pairs):
+        alphas.append(rho * float(np.sum(s * q)))
+        q = q - alphas[-1] * y
+    s, y, _ = pairs[-1]
+    precondition = lambda v: -provider(replace(context, gradient=v))  # noqa: E731
+    h0y = precondition(y)
+    gamma = float(np.sum(s * y)) / max(float(np.sum(y * h0y)), 1e-300)
+    r = gamma * precondition(q)
+    for (s, y, rho), alpha in zip(pairs, reversed(alphas)):
+        r = r + s * (alpha - rho * float(np.sum(y * r)))
+    if not float(np.sum(grad * r)) > 0:  # -r is not a descent direction
+        return provider(context)
+    return -r
+
+
+def _candidates(problem: EnergyProblem, rot: np.ndarray, d: np.ndarray):
+    """``trial(a)``: (energy, terms, rotations) of the candidate ``Pi(rot + a d)``, value only."""
+    def trial(a: float):
+        cand = problem.project(rot + a * d)
+        e, t, _ = problem.evaluate(cand, need_gradient=False)
+        return e, t, cand
+    return trial
+
+
+GROWTH = 1.5  # adaptive: the next step's first trial is this times the last accepted step
+
+
+def grid_step(trial, energy: float, step_sizes: tuple[float, ...]):
+    """The report's line search: every positive step size of ``step_sizes``, the lowest energy kept.
+
+    ``trial(a)`` gives (energy, terms, rotations) of the candidate at step ``a``. Returns ((energy, terms,
+    rotations, a) of the best candidate, or None when none is below ``energy``; the evaluations made).
+    """
+    best, n = None, 0
+    for a in step_sizes:
+        if a == 0.0:
+            continue
+        e, t, cand = trial(a)
+        n += 1
+        if e < (energy if best is None else best[0]):
+            best = (e, t, cand, a)
+    return best, n
+
+
+def adaptive_step(trial, energy: float, slope: float | None, first: float, config: SolverConfig):
+    """A backtracking line search with a quadratic model; ``trial`` and the result as in ``grid_step``.
+
+    ``slope`` is the directional derivative dE/da at a = 0 (the gradient along the direction; None for a
+    provider that gives no gradient). The step ``first`` is tried; if it does not descend, shorter steps
+    (the minimiser of the quadratic through E(0), slope and E(a), kept within [0.1 a, 0.5 a]; a / 4 without
+    a slope) are tried, at most ``config.backtracks`` of them and none below ``config.min_step``. After a
+    descending trial, one more candidate at the model's minimiser (within [a / 3, 2 a] and ``max_step``) is
+    tried when it is more than 30% away from a, and the lower of the two is kept. One to three evaluations
+    on most steps, where the grid takes every step size; small steps are reached where only they descend.
+    """
+    a, n = first, 0
+    for _ in range(config.backtracks + 1):
+        e, t, cand = trial(a)
+        n += 1
+        if e < energy:
+            best = (e, t, cand, a)
+            if slope is not None and slope < 0:
+                curvature = (e - energy - slope * a) / a**2
+                model = -slope / (2 * curvature) if curvature > 0 else 2 * a
+                model = float(np.clip(model, a / 3, min(2 * a, config.max_step)))
+                if abs(model - a) > 0.3 * a:
+                    e2, t2, cand2 = trial(model)
+                    n += 1
+                    if e2 < e:
+                        best = (e2, t2, cand2, model)
+            return best, n
+        if slope is not None and slope < 0:
+            curvature = (e - energy - slope * a) / a**2  # > 0: E(a) >= E(0) > E(0) + slope a
+            a = float(np.clip(-slope / (2 * curvature), 0.1 * a, 0.5 * a))
+        else:
+            a /= 4
+        if a < config.min_step:
+            break
+    return None, n
 
 
 LONG_STEP_SIZES = (0.0, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001)

@@ -2,10 +2,15 @@
 
 For every canonical joint mapped on both rigs::
 
-    W_target[t] = W_source[t] * conj(W_source_ref) * W_target_ref
+    W_target[t] = W_source[t] * C,   C = conj(W_source_ref) * W_target_ref
 
 so each target bone points where the source bone points, whatever the two
-rigs' rest poses (T or A) and bone-local axes. Target joints that are only
+rigs' rest poses (T or A) and bone-local axes (with ``align="rest"``
+references: turns as the source bone turns from its rest; see
+``refm_opt.reference_pose``). A ``C`` within ``IDENTITY_TOL`` of the
+identity is the identity: where the two references agree, the target
+takes the source's world rotation bit for bit, whichever alignment made
+them. Target joints that are only
 on the target keep their reference local rotation; extra joints with the
 same name on both rigs copy their local rotation change.
 
@@ -49,19 +54,34 @@ def _drivers(pair: RigPair) -> tuple[np.ndarray, dict[int, int]]:
     return driven, by_name
 
 
+IDENTITY_TOL = 1e-12  # a reference offset C this close to the identity (max abs difference) is the identity
+
+
+def reference_offsets(pair: RigPair, driven: np.ndarray) -> np.ndarray:
+    """(J, 4) per target joint ``C = conj(W_source_ref) W_target_ref`` of its driving source joint (module
+    notes), the identity where within ``IDENTITY_TOL`` of it (or the joint is not driven)."""
+    offsets = np.tile(quat.identity(), (driven.size, 1))
+    for j in np.flatnonzero(driven >= 0):
+        c = quat.multiply(quat.conjugate(pair.source_ref.world_rotations[driven[j]]), pair.target_ref.world_rotations[j])
+        c = c if c[0] >= 0 else -c
+        if np.abs(c - quat.identity()).max() > IDENTITY_TOL:
+            offsets[j] = c
+    return offsets
+
+
 def _copy_world(pair: RigPair, local_source: np.ndarray, world_source: np.ndarray,
-                driven: np.ndarray, by_name: dict[int, int]) -> np.ndarray:
+                driven: np.ndarray, by_name: dict[int, int], offsets: np.ndarray) -> np.ndarray:
     """Target world rotations (T, J, 4) from the source's local and world rotations (T, Js, 4) (module notes)."""
     tskel = pair.target.skeleton
-    s_ref_w, t_ref_w = pair.source_ref.world_rotations, pair.target_ref.world_rotations
     s_ref_l, t_ref_l = pair.source_ref.local_rotations, pair.target_ref.local_rotations
+    identity = quat.identity()
     T = local_source.shape[0]
     world = np.empty((T, tskel.num_joints, 4))
     for j in range(tskel.num_joints):
         js = driven[j]
         if js >= 0:
-            delta = quat.multiply(world_source[:, js], quat.conjugate(s_ref_w[js]))
-            world[:, j] = quat.multiply(delta, t_ref_w[j])
+            same = np.array_equal(offsets[j], identity)
+            world[:, j] = world_source[:, js] if same else quat.multiply(world_source[:, js], offsets[j])
             continue
         if j in by_name:
             k = by_name[j]
@@ -77,6 +97,7 @@ def _copy_frames(pair: RigPair, motion: Motion) -> tuple[np.ndarray, np.ndarray,
     joint heights (T,) in metres, computed by chunks of frames (``refm_opt.chunks``: bounded memory)."""
     src, tgt = pair.source, pair.target
     driven, by_name = _drivers(pair)
+    offsets = reference_offsets(pair, driven)
     T = motion.num_frames
     rotations = np.empty((T, tgt.skeleton.num_joints, 4))
     hips = np.empty((T, 3))
@@ -85,7 +106,7 @@ def _copy_frames(pair: RigPair, motion: Motion) -> tuple[np.ndarray, np.ndarray,
     for a, b in frame_chunks(T):
         part = motion.frames(a, b)
         s_pos, s_rot = motion_world(src.skeleton, part)
-        rotations[a:b] = local_from_world(tgt.skeleton, _copy_world(pair, part.rotations, s_rot, driven, by_name))
+        rotations[a:b] = local_from_world(tgt.skeleton, _copy_world(pair, part.rotations, s_rot, driven, by_name, offsets))
         hips[a:b] = s_pos[:, h]
         lowest_foot[a:b] = s_pos[:, feet, 1].min(axis=1)
     return rotations, hips, lowest_foot

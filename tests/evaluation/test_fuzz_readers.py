@@ -1,6 +1,5 @@
 """Seeded mutation fuzzing of the readers: 2,000 mutants each; only InputError naming file and place escapes."""
 
-from pathlib import Path
 
 import pytest
 

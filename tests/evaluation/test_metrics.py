@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 
 from evaluation.dataset import cluster_bootstrap, paired_deltas, summary_table
-from evaluation.motion_metrics import curvature, foot_skating, position_error
+from evaluation.motion_metrics import SKATE_HEIGHT, curvature, foot_skating, foot_skating_weighted, position_error
 from refm_opt.rig_measures import rig_height
 from evaluation.penetration import PenetrationMetric, penetration_naive
 from refm_opt import quaternion as quat
 from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import map_rig
-from refm_opt.skeleton import Motion
-from capsules import body_with_arm, rest_frames
+from refm_opt.skeleton import Character, Motion
+from capsules import body_with_arm, capsule, rest_frames
 
 
 @pytest.mark.parametrize("depth", [0.08, 0.15])
@@ -55,16 +55,17 @@ def test_fast_matches_naive(demo_target, rng):
         rot[t, arm] = quat.multiply(turn, rot[t, arm])
     pos, wrot = forward_kinematics(sk, rot, np.broadcast_to(sk.offsets[0], (T, 3)))
     fast = metric.evaluate_world(pos, wrot)
-    naive, naive_strict = penetration_naive(metric, pos, wrot)
+    naive, naive_strict, naive_limb = penetration_naive(metric, pos, wrot)
     np.testing.assert_allclose(fast.per_frame, naive, atol=1e-12)
     np.testing.assert_allclose(fast.per_frame_strict, naive_strict, atol=1e-12)
+    np.testing.assert_allclose(fast.per_frame_limb, naive_limb, atol=1e-12)
     metric2 = PenetrationMetric(ch, m, workers=2)
     np.testing.assert_allclose(metric2.evaluate_world(pos, wrot).per_frame, naive, atol=1e-12)
 
 
 def test_character_rest_pose_floor(demo_target):
     metric = PenetrationMetric(demo_target.character, map_rig(demo_target.skeleton))
-    pen, strict = metric.rest_floor()
+    pen, strict, _ = metric.rest_floor()
     print(f"rest-pose floor of the demo character: Pen {pen:.4f}, strict {strict:.4f}")
     assert pen < 0.15  # the open-ring artefact the strict variant removes
     assert strict < 0.005
@@ -84,16 +85,39 @@ def test_curvature_of_constant_acceleration(demo_target):
 
 
 def test_foot_skating(demo_target):
+    """Zero for a foot pinned during the source's contacts, the slide speed for a sliding one; cuts not counted."""
     sk = demo_target.skeleton
     m = map_rig(sk)
     still = _moving(sk, 20, 30.0, lambda t: np.zeros((t.size, 3)))
     sliding = _moving(sk, 20, 30.0, lambda t: np.stack([0.5 * t, 0 * t, 0 * t], axis=1))
-    floor = float(demo_target.character.vertices[:, 1].min())
-    assert foot_skating(sk, m, still, floor) == pytest.approx(0.0, abs=1e-9)
-    assert foot_skating(sk, m, sliding, floor) == pytest.approx(0.5, rel=1e-6)
+    planted = (sk, m, still)  # the source stands: its feet are in contact on every frame
+    assert foot_skating(sk, m, still, planted) == pytest.approx(0.0, abs=1e-9)
+    assert foot_skating(sk, m, sliding, planted) == pytest.approx(0.5, rel=1e-6)
+    # The source itself slides at 0.5 m/s (faster than the detector's threshold): no contact, nothing counts.
+    assert foot_skating(sk, m, sliding, (sk, m, sliding)) == 0.0
+    assert foot_skating(sk, m, sliding, None) is None
     # A jump of 2 m between two frames (a cut, e.g. from a calibration pose) is not sliding.
     jump = _moving(sk, 20, 30.0, lambda t: np.stack([0.5 * t + 2.0 * (t > 0.3), 0 * t, 0 * t], axis=1))
-    assert foot_skating(sk, m, jump, floor) == pytest.approx(0.5, rel=1e-6)
+    assert foot_skating(sk, m, jump, planted) == pytest.approx(0.5, rel=1e-6)
+    with pytest.raises(ValueError, match="source's frames"):
+        foot_skating(sk, m, still, (sk, m, still.frames(0, 10)))
+
+
+def test_height_weighted_foot_skating(demo_target):
+    """Full weight at standing height, none from ``SKATE_HEIGHT`` (scaled) up, no contact detector involved."""
+    sk = demo_target.skeleton
+    m = map_rig(sk)
+    floor = float(demo_target.character.vertices[:, 1].min())
+    still = _moving(sk, 20, 30.0, lambda t: np.zeros((t.size, 3)))
+    sliding = _moving(sk, 20, 30.0, lambda t: np.stack([0.5 * t, 0 * t, 0 * t], axis=1))
+    lifted = _moving(sk, 20, 30.0, lambda t: np.stack([0.5 * t, 0 * t + 2 * SKATE_HEIGHT, 0 * t], axis=1))
+    half = _moving(sk, 20, 30.0, lambda t: np.stack([0.5 * t, 0 * t + 0.5 * SKATE_HEIGHT, 0 * t], axis=1))
+    assert foot_skating_weighted(sk, m, still, floor) == pytest.approx(0.0, abs=1e-9)
+    assert foot_skating_weighted(sk, m, sliding, floor) == pytest.approx(0.5, rel=1e-6)
+    assert foot_skating_weighted(sk, m, lifted, floor) == 0.0
+    H = SKATE_HEIGHT * rig_height(sk, m) / 1.7
+    expected = 0.5 * (2.0 - 2.0 ** (0.5 * SKATE_HEIGHT / H))
+    assert foot_skating_weighted(sk, m, half, floor) == pytest.approx(expected, rel=1e-6)
 
 
 def test_position_error(demo_target):
@@ -135,3 +159,25 @@ def test_render_and_plot(tmp_path, demo_target):
     plot_pen_over_time(results, 30.0, tmp_path / "p.png")
     assert (tmp_path / "f.png").stat().st_size > 1000 and (tmp_path / "p.png").stat().st_size > 1000
     assert results["rest"].pen > 0.05
+
+
+def test_limb_pen_leaves_the_head_group_out(demo_target):
+    """Limb Pen equals Pen on a mesh with no head group; a head sunk into the torso raises Pen, not limb Pen."""
+    ch, m, _, _ = body_with_arm(demo_target.skeleton, 0.1)
+    pos, rot = rest_frames(ch.skeleton, 2)
+    armed = PenetrationMetric(ch, m, workers=1).evaluate_world(pos, rot)
+    assert armed.pen > 0.05
+    assert armed.pen_limb == armed.pen and np.array_equal(armed.per_frame_limb, armed.per_frame)
+    spine = ch.skeleton.rest_world[0][m.rig_index("Spine1")]
+    head = capsule(0.08, 0.1, 1, spine + np.array([0.0, 0.42, 0.0]))  # its bottom sunk into the torso's top
+    verts = np.concatenate([ch.vertices, head.vertices])
+    faces = np.concatenate([ch.faces, head.faces + len(ch.vertices)])
+    joints = np.concatenate([ch.skin_joints, np.full((len(head.vertices), 1), m.rig_index("Head"))])
+    with_head = Character("capsules+head", ch.skeleton, verts, faces, joints, np.ones((len(verts), 1)))
+    metric = PenetrationMetric(with_head, m, workers=1)
+    both = metric.evaluate_world(pos, rot)
+    assert list(metric.groups) == ["left_arm", "head"]
+    assert both.pen_limb == pytest.approx(armed.pen_limb)
+    n_all, _, n_limb = metric.num_query
+    head_hits = both.pen * n_all - both.pen_limb * n_limb
+    assert head_hits > 0.1 * (n_all - n_limb)  # counted by Pen only

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from refm_opt import quaternion as quat
-from refm_opt.energy.config import EnergyConfig
 from refm_opt.energy.functions import build_energy
 from refm_opt.energy.terms import clip_matrix, init_numpy, kappa_numpy, smooth_numpy
 from refm_opt.errors import InputError

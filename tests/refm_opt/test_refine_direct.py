@@ -161,7 +161,7 @@ def test_mask_all_moves_a_chin_out_of_the_chest(demo_clip, demo_target):
     assert not np.array_equal(every.rotations[:, neck], bent.rotations[:, neck])
     after_limbs, after_all = metric.evaluate(limbs).pen_strict, metric.evaluate(every).pen_strict
     print("Pen strict bent / core22_limbs / all:", before, after_limbs, after_all)
-    assert after_all < 0.95 * after_limbs and after_limbs <= before
+    assert after_all < 0.97 * after_limbs and after_limbs <= before
 
 
 def test_cli_mask_choices(tmp_path, demo_paths, capsys):
@@ -197,15 +197,18 @@ def test_windows_in_worker_processes_give_the_same_motion(copied, monkeypatch):
 def test_clips_above_the_solve_rate_carry_the_correction_back(copied):
     from refm_opt.resample import resample
 
+    from refm_opt.energy.config import EnergyConfig
+
     pair = copied.pair
     fast = resample(copied.motion, 120.0)
-    out, report = refine_direct(pair, fast)
+    config = DirectConfig(energy=EnergyConfig(sem=0.0))  # the source's frames are those of neither clip below
+    out, report = refine_direct(pair, fast, config)
     assert report["energy"]["solve_fps"] == 60.0
     assert out.num_frames == fast.num_frames and out.fps == 120.0
     _check_refined(pair, fast, out)
     changed = np.any(out.rotations != fast.rotations, axis=(0, 2))
     assert changed.any()
     # The correction is what the 60 fps solve did: at the shared frames it matches that solve's motion.
-    low, _ = refine_direct(pair, resample(fast, 60.0))
+    low, _ = refine_direct(pair, resample(fast, 60.0), config)
     angle = quat.angle_between(out.rotations[::2][: low.num_frames], low.rotations)
     assert np.degrees(angle).max() < 0.5

@@ -8,6 +8,7 @@ from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.skeleton import Motion
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.energy.problem import EnergyProblem, editable_joints
+from refm_opt.errors import InputError
 from refm_opt.solver import SolverConfig, gradient_direction, solve
 
 
@@ -129,3 +130,86 @@ def test_converged_reference_is_at_least_as_low_as_the_k_step_solve(noisy):
     frozen = ~problem.editable_mask
     assert np.array_equal(reference.motion.rotations[:, frozen], motion.rotations[:, frozen])
     np.testing.assert_allclose(np.linalg.norm(reference.motion.rotations, axis=-1), 1.0, atol=1e-12)
+
+
+def test_adaptive_search_steps_where_only_small_steps_descend(noisy):
+    """A valley so narrow that every grid step (0.02 and up) overshoots: the grid stalls, the adaptive search steps."""
+    rig, motion = noisy
+    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
+    mask = problem.editable_mask
+    rng = np.random.default_rng(0)
+    bottom = problem.project(problem.rot0 + 0.002 * rng.normal(size=problem.rot0.shape))
+
+    def valley(rot, need_gradient=True):
+        diff = (rot - bottom)[:, mask]
+        grad = np.zeros_like(rot)
+        grad[:, mask] = 2.0 * diff
+        e = float(np.sum(diff**2))
+        return e, {"valley": e}, grad if need_gradient else None
+
+    problem.evaluate = valley
+    grid = solve(problem, gradient_direction, SolverConfig(normalise="max"))
+    assert grid.steps_accepted == 0 and grid.stop_reason == "no_improvement"
+    adaptive = solve(problem, gradient_direction, SolverConfig(normalise="max", line_search="adaptive"))
+    assert adaptive.steps_accepted >= 1 and max(adaptive.step_sizes) < 0.02
+    assert adaptive.energy_history[-1] < 0.5 * adaptive.energy_history[0]
+    assert all(b < a for a, b in zip(adaptive.energy_history, adaptive.energy_history[1:]))
+
+
+def test_adaptive_search_without_a_gradient_backtracks(noisy):
+    """A provider with no gradient (no slope): shorter steps by quarters, the first descending one kept."""
+    from refm_opt.solver import adaptive_step
+
+    config = SolverConfig(line_search="adaptive", initial_step=0.1, min_step=0.001, backtracks=4)
+    tried = []
+
+    def trial(a):
+        tried.append(a)
+        e = (a - 0.003) ** 2 - 0.003**2  # below E(0) = 0 only for 0 < a < 0.006
+        return e, {}, np.array([a])
+
+    best, n = adaptive_step(trial, 0.0, None, config.initial_step, config)
+    assert tried == pytest.approx([0.1, 0.025, 0.00625, 0.0015625]) and n == 4
+    assert best[3] == pytest.approx(0.0015625)
+    tried.clear()
+    assert adaptive_step(trial, 0.0, None, 0.1, SolverConfig(line_search="adaptive", backtracks=1))[0] is None
+    assert tried == pytest.approx([0.1, 0.025])
+
+
+def test_solver_presets_and_their_checks():
+    from refm_opt.errors import InputError
+    from refm_opt.refine_direct import SOLVER_PRESETS, DirectConfig
+
+    assert DirectConfig().solver.line_search == "adaptive"
+    report = DirectConfig().with_solver("report")
+    assert report.temporal_sigma_s == 0.0 and report.solver.line_search == "grid" and report.solver.normalise == "rms"
+    assert DirectConfig().with_solver("smoothed").solver == SOLVER_PRESETS["smoothed"][1]
+    with pytest.raises(InputError, match="unknown --solver"):
+        DirectConfig().with_solver("fastest")
+    with pytest.raises(InputError, match="line_search"):
+        SolverConfig(line_search="wolfe")
+    with pytest.raises(InputError, match="min_step"):
+        SolverConfig(min_step=0.5)
+
+
+def test_quasi_newton_memory_beats_the_plain_direction_on_an_ill_conditioned_valley(noisy):
+    """A quadratic valley 100x stiffer along some joints: with a 3-pair memory, four steps get lower."""
+    rig, motion = noisy
+    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
+    mask = problem.editable_mask
+    rng = np.random.default_rng(1)
+    bottom = problem.project(problem.rot0 + 0.05 * rng.normal(size=problem.rot0.shape))
+    stiffness = np.where(np.arange(rig.skeleton.num_joints) % 2 == 0, 100.0, 1.0)[None, :, None]
+
+    def valley(rot, need_gradient=True):
+        diff = np.where(mask[None, :, None], rot - bottom, 0.0)
+        e = float(np.sum(stiffness * diff**2))
+        return e, {"valley": e}, 2.0 * stiffness * diff if need_gradient else None
+
+    problem.evaluate = valley
+    plain = solve(problem, gradient_direction, SolverConfig(normalise="max", line_search="adaptive"))
+    memory = solve(problem, gradient_direction, SolverConfig(normalise="max", line_search="adaptive", memory=3))
+    assert memory.steps_accepted == 4
+    assert memory.energy_history[-1] < 0.5 * plain.energy_history[-1]
+    with pytest.raises(InputError, match="memory"):
+        SolverConfig(memory=3)  # needs the adaptive line search
