@@ -25,7 +25,7 @@ EXIT_BAD_INPUT = 2
 
 def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     from refm_opt.pipeline import INITIALISERS, REFINERS
-    from refm_opt.refine_direct import SOLVER_PRESETS, DirectConfig
+    from refm_opt.refine_direct import DEFAULT_SOLVER, SOLVER_PRESETS, DirectConfig
     from refm_opt.reference_pose import ALIGNMENTS, DEFAULT_ALIGNMENT
     from refm_opt.energy.problem import MASKS
     from refm_opt.solver import SolverConfig
@@ -54,8 +54,9 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int,
                    help=f"--refine direct: at most K solver steps (default {SolverConfig.steps}; overrides --config)")
     p.add_argument("--solver", choices=tuple(SOLVER_PRESETS),
-                   help="--refine direct: solver preset (default adaptive; report: the report's grid of steps on the "
-                        "raw gradient; smoothed: that grid on the time-smoothed gradient; overrides --config)")
+                   help=f"--refine direct: solver preset (default {DEFAULT_SOLVER}; adaptive: a searched step on the "
+                        "time-smoothed gradient; quasi-newton: that with an L-BFGS memory; smoothed: the report's grid "
+                        "of steps on that gradient; report: the grid on the raw gradient; overrides --config)")
     p.add_argument("--mask", choices=MASKS,
                    help=f"--refine direct: the joints it may change (default {DirectConfig.mask}: arm and leg chains; "
                         "overrides --config)")

@@ -26,7 +26,8 @@ order). Steps are scaled so that the largest quaternion change is the step
 size (``SolverConfig.normalise = "max"``). The step itself comes from the
 adaptive line search (``solver.adaptive_step``): a trial step, shorter ones
 where it does not descend, one model step where it does. ``--solver``
-names the presets (``SOLVER_PRESETS``): ``adaptive`` (the default),
+names the presets (``SOLVER_PRESETS``): ``quasi-newton`` (the default:
+``adaptive`` with an L-BFGS memory over the steps), ``adaptive``,
 ``smoothed`` (the same direction on the report's grid of step sizes, the
 default before) and ``report`` (the report's raw gradient on that grid).
 
@@ -83,7 +84,9 @@ PARALLEL_WINDOWS = 24  # solve windows in worker processes from this many window
 
 # Named solvers: (temporal_sigma_s, SolverConfig). ``report``: the report's raw projected gradient, RMS
 # normalised, on the grid A = {0, 0.02, 0.05, 0.1}; ``smoothed``: the gradient low-passed over time and
-# max-normalised, on the same grid; ``adaptive``: ``smoothed`` with the adaptive line search.
+# max-normalised, on the same grid; ``adaptive``: ``smoothed`` with the adaptive line search;
+# ``quasi-newton``: ``adaptive`` with a 3-pair L-BFGS memory (``solver.quasi_newton_direction``).
+DEFAULT_SOLVER = "quasi-newton"
 SOLVER_PRESETS = {
     "report": (0.0, SolverConfig(normalise="rms")),
     "smoothed": (10.0 / 60.0, SolverConfig(normalise="max")),
@@ -98,7 +101,7 @@ class DirectConfig:
     (``mask``, one of ``energy.problem.MASKS``, checked here once) and the windows."""
 
     energy: EnergyConfig = EnergyConfig()
-    solver: SolverConfig = SOLVER_PRESETS["adaptive"][1]
+    solver: SolverConfig = SOLVER_PRESETS[DEFAULT_SOLVER][1]
     mask: str = "core22_limbs"
     pen: PenConfig = PenConfig()
     temporal_sigma_s: float = 10.0 / 60.0

@@ -12,7 +12,11 @@ normalises it over the clip and searches a step along it: ``grid`` (the
 report's) tries the step sizes A = {0, 0.02, 0.05, 0.1} and keeps the
 candidate of lowest energy; ``adaptive`` (``adaptive_step``) tries one
 step, shorter ones where it does not descend and one model step where it
-does. Either stops when no candidate is below the current energy. The
+does. Either stops when no candidate is below the current energy. With
+``memory`` (adaptive only), steps after the first take the L-BFGS
+direction of the last ``memory`` (step, gradient change) pairs, with the
+provider as the initial inverse Hessian (``quasi_newton_direction``), and
+try that direction's own step length first. The
 candidate after a step is ``Pi(m) = M * quatnorm(m) + (1 - M) * m0``, so
 energies never increase and non-editable joints stay bit-identical to the
 initialisation.
@@ -22,7 +26,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -35,6 +39,8 @@ from refm_opt.skeleton import Motion, Skeleton
 
 log = logging.getLogger(__name__)
 LINE_SEARCHES = ("grid", "adaptive")
+
+
 @dataclass(frozen=True)
 class SolverConfig:
     """The report's solver settings."""
@@ -44,9 +50,9 @@ class SolverConfig:
     normalise: str = "rms"  # "rms": unit RMS over editable samples; "max": the largest quaternion change is 1
     line_search: str = "grid"  # "grid": every step size, keep the lowest; "adaptive": see ``adaptive_step``
     initial_step: float = 0.1  # adaptive: the first step tried
-    min_step: float = 0.002  # adaptive: no step below this is tried
+    min_step: float = 1e-4  # adaptive: no step below this is tried
     max_step: float = 0.2  # adaptive: no step above this is tried
-    backtracks: int = 4  # adaptive: at most this many shorter steps after a trial that does not descend
+    backtracks: int = 6  # adaptive: at most this many shorter steps after a trial that does not descend
     memory: int = 0  # quasi-Newton: (step, gradient change) pairs kept; 0: the provider's direction alone
 
     def __post_init__(self) -> None:
@@ -203,8 +209,6 @@ def quasi_newton_direction(provider: DirectionProvider, context: StepContext, pa
     """L-BFGS two-loop direction (T, J, 4) from ``pairs`` (``_remember``), with the provider as the initial
     inverse Hessian: ``H0 q = -gamma provider(q)`` (the time smoothing for ``SmoothedGradient``), ``gamma =
     s.y / y.H0 y`` of the newest pair. Falls back to the provider's own direction if the result does not descend."""
-    from dataclasses import replace
-
     grad = context.gradient
     q = quat.tangent_project(grad, context.rotations)
     q = np.where(context.editable_mask[None, :, None], q, 0.0)

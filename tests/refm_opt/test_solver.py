@@ -180,7 +180,7 @@ def test_solver_presets_and_their_checks():
     from refm_opt.errors import InputError
     from refm_opt.refine_direct import SOLVER_PRESETS, DirectConfig
 
-    assert DirectConfig().solver.line_search == "adaptive"
+    assert DirectConfig().solver == SOLVER_PRESETS["quasi-newton"][1] and DirectConfig().solver.memory == 3
     report = DirectConfig().with_solver("report")
     assert report.temporal_sigma_s == 0.0 and report.solver.line_search == "grid" and report.solver.normalise == "rms"
     assert DirectConfig().with_solver("smoothed").solver == SOLVER_PRESETS["smoothed"][1]
