@@ -57,6 +57,7 @@ import logging
 import multiprocessing
 import os
 import time
+from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from typing import ClassVar
@@ -72,7 +73,7 @@ from refm_opt.errors import InputError
 from refm_opt.plugins import registry
 from refm_opt.processes import exit_with_parent
 from refm_opt.progress import progress_bar
-from refm_opt.resample import resample, resampled_length, slerp_frames
+from refm_opt.resample import resample, resample_window, resampled_length, slerp_frames
 from refm_opt.rig import RigPair
 from refm_opt.skeleton import Motion
 from refm_opt.solver import SolverConfig, StepContext, solve
@@ -80,6 +81,7 @@ from refm_opt.solver import SolverConfig, StepContext, solve
 log = logging.getLogger(__name__)
 PROGRESS_WINDOWS = 10  # show a progress bar from this many windows on
 PARALLEL_WINDOWS = 24  # solve windows in worker processes from this many windows on (worth their start-up)
+IN_FLIGHT = 2  # windows submitted per worker ahead of the results taken
 
 
 # Named solvers: (temporal_sigma_s, SolverConfig). ``report``: the report's raw projected gradient, RMS
@@ -192,9 +194,12 @@ def _solve_window(pair: RigPair, motion: Motion, config: DirectConfig, term, sem
     return solve(problem, direction_provider(motion, config), config.solver)
 
 
-def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, config: DirectConfig,
+def _solve_windows(pair: RigPair, motion: Motion, source_part, config: DirectConfig,
                    term, sem) -> tuple[np.ndarray, list, list[tuple[int, int]]]:
-    """Refined rotations (T, J, 4) of ``motion`` by overlapping windows, the solver results and the windows."""
+    """Refined rotations (T, J, 4) of ``motion`` by overlapping windows, the solver results and the windows.
+
+    ``source_part(a, b)``: the source frames of ``motion``'s frames ``a:b`` (E_sem's), or None.
+    """
     T = motion.num_frames
     windows = _windows(T, config.window_frames, config.overlap_frames)
     rot = motion.rotations.copy()
@@ -206,7 +211,7 @@ def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, config:
     if len(windows) >= PROGRESS_WINDOWS:
         bar = progress_bar(total=len(windows), desc="refine direct", unit="window", leave=False)
     try:
-        for k, res in enumerate(_window_results(pair, motion, source, config, term, sem, windows)):
+        for k, res in enumerate(_window_results(pair, motion, source_part, config, term, sem, windows)):
             a, b = windows[k]
             if bar is not None:
                 bar.update(1)
@@ -235,22 +240,29 @@ def _solve_windows(pair: RigPair, motion: Motion, source: Motion | None, config:
     return rot, results, windows
 
 
-def _window_results(pair: RigPair, motion: Motion, source: Motion | None, config: DirectConfig,
+def _window_results(pair: RigPair, motion: Motion, source_part, config: DirectConfig,
                     term, sem, windows: list[tuple[int, int]]):
-    """The solver result of every window, in order: in this process, or by worker processes (module notes)."""
-    part = lambda m, a, b: None if m is None else m.frames(a, b)  # noqa: E731
+    """The solver result of every window, in order: in this process, or by worker processes (module notes).
+
+    Workers get at most ``IN_FLIGHT`` windows each ahead of the results taken, so the source parts made for
+    them (``source_part``) stay few on long clips.
+    """
     jobs = _worker_count(config, len(windows))
     if jobs <= 1:
         for a, b in windows:
-            yield _solve_window(pair, motion.frames(a, b), config, term, sem, part(source, a, b))
+            yield _solve_window(pair, motion.frames(a, b), config, term, sem, source_part(a, b))
         return
     bare = replace(pair, source=replace(pair.source, motion=None), target=replace(pair.target, motion=None))
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_start,
                              initargs=(bare, config, sem is not None)) as pool:
-        futures = [pool.submit(_worker_solve, motion.frames(a, b), part(source, a, b)) for a, b in windows]
-        for f in futures:
-            yield f.result()
+        pending: deque = deque()
+        for a, b in windows:
+            pending.append(pool.submit(_worker_solve, motion.frames(a, b), source_part(a, b)))
+            if len(pending) >= IN_FLIGHT * jobs:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
 
 
 def _worker_count(config: DirectConfig, num_windows: int) -> int:
@@ -311,16 +323,15 @@ def refine_direct(pair: RigPair, motion: Motion, config: DirectConfig | None = N
     term = pen_term_for(pair.target.character, pair.target.mapping, config.pen) if with_pen and in_process else None
     sem, sem_note = semantic_model(pair, motion, energy)
     source = pair.source.motion if sem is not None else None
+    solve_fps = motion.fps if rate is None else rate
+    # Each window's source frames at the solve rate, made when the window is (no resampled copy of a long source).
+    source_part = lambda a, b: None if source is None else resample_window(source, solve_fps, a, b)  # noqa: E731
     if rate is not None:
         low = resample(motion, rate)
-        low_source = None if source is None else resample(source, rate)
-        low_rot, results, windows = _solve_windows(pair, low, low_source, config, term, sem)
-        del low_source
+        low_rot, results, windows = _solve_windows(pair, low, source_part, config, term, sem)
         rot = _carry_back(motion, low.rotations, low_rot, rate)
-        solve_fps = rate
     else:
-        rot, results, windows = _solve_windows(pair, motion, source, config, term, sem)
-        solve_fps = motion.fps
+        rot, results, windows = _solve_windows(pair, motion, source_part, config, term, sem)
     out = Motion(rot, motion.root_translation, motion.fps, motion.joint_translations)
     log.info("direct: %d window(s) at %g fps, mask %s, E_pen %s, E_sem %s; %d steps accepted in all, stops %s",
              len(results), solve_fps, config.mask, config.pen.formulation if with_pen else "off", sem_note,

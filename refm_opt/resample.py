@@ -14,9 +14,11 @@ def resampled_length(num_frames: int, fps: float, new_fps: float) -> int:
     return int(np.floor((num_frames - 1) * new_fps / fps + 1e-6)) + 1
 
 
-def _neighbours(T: int, fps: float, new_fps: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Source frame pairs (n,), (n,) and blend factors (n,) for frames ``0..n-1`` at ``new_fps`` (clamped at the end)."""
-    src_t = np.arange(n) * fps / new_fps
+def _neighbours(T: int, fps: float, new_fps: float, n: int,
+                start: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Source frame pairs (n,), (n,) and blend factors (n,) for frames ``start..start+n-1`` at ``new_fps``
+    (clamped at the end)."""
+    src_t = np.arange(start, start + n) * fps / new_fps
     k = np.clip(np.floor(src_t).astype(np.int64), 0, max(T - 2, 0))
     u = np.clip(src_t - k, 0.0, 1.0) if T > 1 else np.zeros(n)
     return k, np.minimum(k + 1, T - 1), u
@@ -45,6 +47,21 @@ def resample(motion: Motion, fps: float) -> Motion:
     n = resampled_length(T, motion.fps, fps)
     k, k1, u = _neighbours(T, motion.fps, fps, n)
     rot = slerp_frames(motion.rotations, motion.fps, fps, n)
+    lerp = lambda a: a[k] + u.reshape((-1,) + (1,) * (a.ndim - 1)) * (a[k1] - a[k])  # noqa: E731
+    jt = None if motion.joint_translations is None else lerp(motion.joint_translations)
+    return Motion(rot, lerp(motion.root_translation), fps, jt)
+
+
+def resample_window(motion: Motion, fps: float, start: int, stop: int | None) -> Motion:
+    """Frames ``start:stop`` of ``resample(motion, fps)``, bit for bit, without resampling the rest (long clips)."""
+    if abs(fps - motion.fps) < 1e-9:
+        return motion.frames(start, stop)
+    n = resampled_length(motion.num_frames, motion.fps, fps)
+    start, stop, _ = slice(start, stop).indices(n)
+    k, k1, u = _neighbours(motion.num_frames, motion.fps, fps, stop - start, start)
+    lo, hi = int(k.min()), int(k1.max()) + 1  # the source frames the window reads
+    rotations = motion.rotations[lo:hi]
+    rot = quat.slerp(rotations[k - lo], rotations[k1 - lo], np.broadcast_to(u[:, None], (u.size, rotations.shape[1])))
     lerp = lambda a: a[k] + u.reshape((-1,) + (1,) * (a.ndim - 1)) * (a[k1] - a[k])  # noqa: E731
     jt = None if motion.joint_translations is None else lerp(motion.joint_translations)
     return Motion(rot, lerp(motion.root_translation), fps, jt)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from refm_opt import quaternion as quat
-from refm_opt.resample import parse_frame_range, resample, resampled_length, slerp_frames
+from refm_opt.resample import parse_frame_range, resample, resample_window, resampled_length, slerp_frames
 from refm_opt.skeleton import Motion
 
 
@@ -44,3 +44,18 @@ def test_frame_ranges():
     for bad in ("5", "a:b", "20:10"):
         with pytest.raises(ValueError):
             parse_frame_range(bad, 100)
+
+
+@pytest.mark.parametrize("fps", [60.0, 30.0, 50.0, 144.0, 120.0])
+def test_a_resampled_window_is_those_frames_of_the_whole_resample(fps, rng):
+    """``resample_window`` (what the direct refinement makes per window of a long clip) equals slicing ``resample``."""
+    T = 500
+    motion = Motion(quat.normalize(rng.normal(size=(T, 5, 4))), rng.normal(size=(T, 3)), 120.0,
+                    rng.normal(size=(T, 5, 3)))
+    whole = resample(motion, fps)
+    for a, b in ((0, 10), (37, 200), (whole.num_frames - 15, whole.num_frames), (-5, None)):
+        part, want = resample_window(motion, fps, a, b), whole.frames(a, b)
+        np.testing.assert_array_equal(part.rotations, want.rotations)
+        np.testing.assert_array_equal(part.root_translation, want.root_translation)
+        np.testing.assert_array_equal(part.joint_translations, want.joint_translations)
+        assert part.fps == fps

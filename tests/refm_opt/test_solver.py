@@ -132,22 +132,26 @@ def test_converged_reference_is_at_least_as_low_as_the_k_step_solve(noisy):
     np.testing.assert_allclose(np.linalg.norm(reference.motion.rotations, axis=-1), 1.0, atol=1e-12)
 
 
-def test_adaptive_search_steps_where_only_small_steps_descend(noisy):
-    """A valley so narrow that every grid step (0.02 and up) overshoots: the grid stalls, the adaptive search steps."""
+def _valley(noisy, spread: float, seed: int, stiffness: np.ndarray | float = 1.0) -> EnergyProblem:
+    """The noisy clip's problem with its energy replaced by a quadratic valley ``sum k (rot - bottom)^2`` over
+    the editable joints, the bottom ``spread`` away (seeded), ``stiffness`` k per joint (broadcast to (1, J, 1))."""
     rig, motion = noisy
     problem = EnergyProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
-    mask = problem.editable_mask
-    rng = np.random.default_rng(0)
-    bottom = problem.project(problem.rot0 + 0.002 * rng.normal(size=problem.rot0.shape))
+    mask = problem.editable_mask[None, :, None]
+    bottom = problem.project(problem.rot0 + spread * np.random.default_rng(seed).normal(size=problem.rot0.shape))
 
     def valley(rot, need_gradient=True):
-        diff = (rot - bottom)[:, mask]
-        grad = np.zeros_like(rot)
-        grad[:, mask] = 2.0 * diff
-        e = float(np.sum(diff**2))
-        return e, {"valley": e}, grad if need_gradient else None
+        diff = np.where(mask, rot - bottom, 0.0)
+        e = float(np.sum(stiffness * diff**2))
+        return e, {"valley": e}, 2.0 * stiffness * diff if need_gradient else None
 
     problem.evaluate = valley
+    return problem
+
+
+def test_adaptive_search_steps_where_only_small_steps_descend(noisy):
+    """A valley so narrow that every grid step (0.02 and up) overshoots: the grid stalls, the adaptive search steps."""
+    problem = _valley(noisy, 0.002, 0)
     grid = solve(problem, gradient_direction, SolverConfig(normalise="max"))
     assert grid.steps_accepted == 0 and grid.stop_reason == "no_improvement"
     adaptive = solve(problem, gradient_direction, SolverConfig(normalise="max", line_search="adaptive"))
@@ -194,19 +198,9 @@ def test_solver_presets_and_their_checks():
 
 def test_quasi_newton_memory_beats_the_plain_direction_on_an_ill_conditioned_valley(noisy):
     """A quadratic valley 100x stiffer along some joints: with a 3-pair memory, four steps get lower."""
-    rig, motion = noisy
-    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
-    mask = problem.editable_mask
-    rng = np.random.default_rng(1)
-    bottom = problem.project(problem.rot0 + 0.05 * rng.normal(size=problem.rot0.shape))
+    rig, _ = noisy
     stiffness = np.where(np.arange(rig.skeleton.num_joints) % 2 == 0, 100.0, 1.0)[None, :, None]
-
-    def valley(rot, need_gradient=True):
-        diff = np.where(mask[None, :, None], rot - bottom, 0.0)
-        e = float(np.sum(stiffness * diff**2))
-        return e, {"valley": e}, 2.0 * stiffness * diff if need_gradient else None
-
-    problem.evaluate = valley
+    problem = _valley(noisy, 0.05, 1, stiffness)
     plain = solve(problem, gradient_direction, SolverConfig(normalise="max", line_search="adaptive"))
     memory = solve(problem, gradient_direction, SolverConfig(normalise="max", line_search="adaptive", memory=3))
     assert memory.steps_accepted == 4
