@@ -121,13 +121,13 @@ def test_contact_frames_keep_the_foot_still(which, demo_clip, demo_target, cmu13
 def test_ik_cuts_foot_skating_on_the_demo(demo_clip, demo_target):
     from evaluation.motion_metrics import foot_skating
 
-    floor = float(demo_target.character.vertices[:, 1].min())
     skate = {}
     for init in ("copy", "ik"):
         r = retarget(demo_clip, demo_target, RetargetOptions(init=init))
-        skate[init] = foot_skating(demo_target.skeleton, r.pair.target.mapping, r.motion, floor)
-    print("foot skate copy / ik (m/s):", skate)
-    assert skate["ik"] < 0.8 * skate["copy"]
+        source = (r.pair.source.skeleton, r.pair.source.mapping, r.pair.source.motion)
+        skate[init] = foot_skating(demo_target.skeleton, r.pair.target.mapping, r.motion, source)
+    print("foot skate during the source's contacts, copy / ik (m/s):", skate)
+    assert skate["ik"] < 0.5 * skate["copy"]
 
 
 def test_unreachable_targets_give_straight_finite_limbs():
