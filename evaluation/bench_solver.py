@@ -13,7 +13,7 @@ on the first N pairs. Usage::
 
     python -m evaluation.bench_solver [--data DIR] [--clips 8] [--presets average,heavy] [--frames 60]
         [--formulations vertices,spheres] [--sem on,off] [--mask core22_limbs] [--converged 2]
-        [--solvers smoothed,adaptive,report] [--pen-rate 10]
+        [--solvers quasi-newton,adaptive,smoothed,report] [--pen-rate 10]
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from refm_opt.energy.config import EnergyConfig, PenConfig
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.energy.pen_terms import pen_term_for
-from refm_opt.refine_direct import DirectConfig, direct_problem, direction_provider, semantic_model
+from refm_opt.refine_direct import DEFAULT_SOLVER, DirectConfig, direct_problem, direction_provider, semantic_model
 from refm_opt.solver import solve, solve_converged
 from evaluation.script import run_script
 
@@ -51,7 +51,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--sem", default="on,off", help="E_sem on, off or both (on,off)")
     ap.add_argument("--mask", default="core22_limbs")
     ap.add_argument("--pen-rate", type=float, default=PenConfig.rate, help="frames per second E_pen samples")
-    ap.add_argument("--solvers", default="smoothed", help="solver presets (refine_direct.SOLVER_PRESETS), comma-separated")
+    ap.add_argument("--solvers", default=DEFAULT_SOLVER,
+                    help="solver presets (refine_direct.SOLVER_PRESETS), comma-separated; default: the shipped one")
     ap.add_argument("--converged", type=int, default=0, help="converged reference on the first N pairs")
     ap.add_argument("--no-warmup", action="store_true",
                     help="time the first solve of each variant too (it pays the process's one-time torch/CasADi set-up)")

@@ -24,11 +24,12 @@ def _neighbours(T: int, fps: float, new_fps: float, n: int,
     return k, np.minimum(k + 1, T - 1), u
 
 
-def slerp_frames(rotations: np.ndarray, fps: float, new_fps: float, num_frames: int) -> np.ndarray:
-    """Rotations (T, J, 4) at ``fps`` slerped to ``num_frames`` frames (num_frames, J, 4) at ``new_fps``."""
-    k, k1, u = _neighbours(rotations.shape[0], fps, new_fps, num_frames)
+def slerp_frames(rotations: np.ndarray, fps: float, new_fps: float, num_frames: int, start: int = 0) -> np.ndarray:
+    """Rotations (T, J, 4) at ``fps`` slerped to frames ``start..start+num_frames-1`` at ``new_fps``
+    (num_frames, J, 4), by chunks of frames (bounded temporaries on long clips, ``refm_opt.chunks``)."""
+    k, k1, u = _neighbours(rotations.shape[0], fps, new_fps, num_frames, start)
     out = np.empty((num_frames,) + rotations.shape[1:])
-    for a, b in frame_chunks(num_frames):  # bounded temporaries on long clips (refm_opt.chunks)
+    for a, b in frame_chunks(num_frames):
         out[a:b] = quat.slerp(rotations[k[a:b]], rotations[k1[a:b]],
                               np.broadcast_to(u[a:b, None], (b - a, rotations.shape[1])))
     return out
@@ -43,26 +44,18 @@ def resample(motion: Motion, fps: float) -> Motion:
         raise ValueError(f"fps must be positive, got {fps}")
     if abs(fps - motion.fps) < 1e-9:
         return motion
-    T = motion.num_frames
-    n = resampled_length(T, motion.fps, fps)
-    k, k1, u = _neighbours(T, motion.fps, fps, n)
-    rot = slerp_frames(motion.rotations, motion.fps, fps, n)
-    lerp = lambda a: a[k] + u.reshape((-1,) + (1,) * (a.ndim - 1)) * (a[k1] - a[k])  # noqa: E731
-    jt = None if motion.joint_translations is None else lerp(motion.joint_translations)
-    return Motion(rot, lerp(motion.root_translation), fps, jt)
+    return resample_window(motion, fps, 0, None)
 
 
 def resample_window(motion: Motion, fps: float, start: int, stop: int | None) -> Motion:
-    """Frames ``start:stop`` of ``resample(motion, fps)``, bit for bit, without resampling the rest (long clips)."""
+    """Frames ``start:stop`` of ``resample(motion, fps)`` without resampling the rest (a window of a long clip)."""
     if abs(fps - motion.fps) < 1e-9:
         return motion.frames(start, stop)
     n = resampled_length(motion.num_frames, motion.fps, fps)
     start, stop, _ = slice(start, stop).indices(n)
     k, k1, u = _neighbours(motion.num_frames, motion.fps, fps, stop - start, start)
-    lo, hi = int(k.min()), int(k1.max()) + 1  # the source frames the window reads
-    rotations = motion.rotations[lo:hi]
-    rot = quat.slerp(rotations[k - lo], rotations[k1 - lo], np.broadcast_to(u[:, None], (u.size, rotations.shape[1])))
-    lerp = lambda a: a[k] + u.reshape((-1,) + (1,) * (a.ndim - 1)) * (a[k1] - a[k])  # noqa: E731
+    rot = slerp_frames(motion.rotations, motion.fps, fps, stop - start, start)
+    lerp = lambda x: x[k] + u.reshape((-1,) + (1,) * (x.ndim - 1)) * (x[k1] - x[k])  # noqa: E731
     jt = None if motion.joint_translations is None else lerp(motion.joint_translations)
     return Motion(rot, lerp(motion.root_translation), fps, jt)
 
