@@ -34,7 +34,8 @@ from refm_opt.energy.config import EnergyConfig, PenConfig
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.energy.pen_terms import pen_term_for
-from refm_opt.refine_direct import DEFAULT_SOLVER, DirectConfig, direct_problem, direction_provider, semantic_model
+from refm_opt.refine_direct import (DEFAULT_SOLVER, DirectConfig, direct_problem, direction_provider, semantic_model,
+                                    solve_freedom)
 from refm_opt.solver import solve, solve_converged
 from evaluation.script import run_script
 
@@ -93,13 +94,15 @@ def main(argv: list[str] | None = None) -> None:
             t = time.perf_counter()
             term = pen_term_for(pair.target.character, pair.target.mapping, config.pen)
             term_build = time.perf_counter() - t
+            freedom, _ = solve_freedom(pair, result.motion, config, result.motion.fps, result.motion.num_frames)
+            freedom = None if freedom is None else freedom.window(start, start + motion.num_frames)
             t = time.perf_counter()
-            problem = direct_problem(pair, motion, config, term, sem, source_part[2])
+            problem = direct_problem(pair, motion, config, term, sem, source_part[2], freedom)
             build = time.perf_counter() - t
             warmup = None
             if not args.no_warmup and (formulation, sem_switch, solver) not in warmed:  # untimed: one-time set-up
                 warmed.add((formulation, sem_switch, solver))
-                warmup = solve(direct_problem(pair, motion, config, term, sem, source_part[2]),
+                warmup = solve(direct_problem(pair, motion, config, term, sem, source_part[2], freedom),
                                direction_provider(motion, config), config.solver).timings_s["total"]
             n0 = getattr(term, "neighbour_time_s", 0.0)
             s0 = getattr(problem.semantic, "seconds", 0.0)
@@ -122,7 +125,7 @@ def main(argv: list[str] | None = None) -> None:
             if n < args.converged:
                 key = (formulation, sem_switch)
                 if converged is None or converged[0] != key:  # one reference per energy, whatever the solver
-                    ref = solve_converged(direct_problem(pair, motion, config, term, sem, source_part[2]),
+                    ref = solve_converged(direct_problem(pair, motion, config, term, sem, source_part[2], freedom),
                                           direction_provider(motion, config))
                     converged = (key, ref.energy_history[-1], ref.timings_s["total"])
                 row["converged_energy"] = min(converged[1], res.energy_history[-1])

@@ -1,8 +1,9 @@
 """Dataset runs: many (source, target, method) pairs -> JSON lines -> tables with bootstrap intervals.
 
 ``run_pairs`` retargets each pair with its method (``init``, ``init+refine``,
-``init+refine@mask``, any of them with ``/align``, e.g. ``copy``,
-``copy+direct``, ``copy+direct@all`` or ``copy/rest``; ``method_options``), measures it (``MotionEvaluator``) and
+``init+refine@mask``, ``:free`` for a refinement without the contact hold,
+any of them with ``/align``, e.g. ``copy``, ``copy+direct``, ``copy+direct@all``,
+``ik+direct:free`` or ``copy/rest``; ``refm_opt.methods.method_options``), measures it (``MotionEvaluator``) and
 appends one JSON line per pair; pairs already in the file are skipped, so an
 interrupted run resumes. ``refresh_rows`` recomputes chosen joint-space
 metrics of the rows already there, after such a metric's definition changed. ``summary_table`` gives the mean per method (and per
@@ -16,7 +17,7 @@ from __future__ import annotations
 import json
 import time
 from collections import defaultdict
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,8 +28,8 @@ from evaluation.motion_metrics import curvature, foot_skating, foot_skating_weig
 from refm_opt.io.atomic import atomic_write_text
 from refm_opt.errors import InputError
 from refm_opt.io.loaders import load_clip, load_target
-from refm_opt.config import RetargetConfig
-from refm_opt.pipeline import RetargetOptions, retarget
+from refm_opt.methods import method_options
+from refm_opt.pipeline import retarget
 
 METRICS = ("pen_limb", "pen_strict", "pen", "rest_pen_limb", "rest_pen_strict", "rest_pen", "curv", "foot_skate",
            "foot_skate_weighted", "floor_pen", "sem_sim", "mse", "time_s")
@@ -47,17 +48,6 @@ class Pair:
     @property
     def key(self) -> tuple[str, str, str]:
         return (self.source, self.target, self.method)
-
-
-def method_options(method: str, frames: str | None = None, fps: float | None = None) -> RetargetOptions:
-    """``RetargetOptions`` of a method name ``init[+refine][@mask][/align]``, e.g. ``copy``, ``ik+direct``,
-    ``copy+direct@all``, ``copy/rest`` (the copy with ``--align rest``)."""
-    method, _, align = method.partition("/")
-    spec, _, mask = method.partition("@")
-    init, _, refine = spec.partition("+")
-    options = RetargetOptions(init=init, refine=refine or "none", frames=frames, fps=fps,
-                              config=RetargetConfig().with_overrides(mask=mask or None))
-    return replace(options, align=align) if align else options
 
 
 def retarget_pair(clip, target, method: str, fps: float | None, max_frames: int | None):

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learned.character_pool import character_pool
+from learned.character_pool import training_bodies
 from learned.checkpoint import load_encoder
 from learned.heldout import embed_views, embedding_statistics, statistics_table
 from learned.shipped import shipped_encoder_path
@@ -63,14 +63,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--plot", default="heldout_projection.png", help="where to save the projection plot")
     ap.add_argument("--data")
     ap.add_argument("--random-characters", type=int, default=6)
+    ap.add_argument("--variants", type=int, default=32)
+    ap.add_argument("--jobs", type=int, default=2, help="processes building a missing set")
     ap.add_argument("--other-set", action="store_true",
                     help="evaluate on a set whose hash differs from the encoder's (e.g. views made by newer code): "
                          "the held-out clips are the same while the clips and split settings are")
     args = ap.parse_args(argv)
     model, meta = load_encoder(args.checkpoint)
     data = shared_data(args.data)
-    ts = build_training_set(shared_clips(data), character_pool(data, args.random_characters), args.cache,
-                            TrainingSetConfig(window_frames=meta["training"]["window_frames"]))
+    clips = shared_clips(data)
+    ts = build_training_set(clips, training_bodies(data, clips, args.random_characters, args.variants), args.cache,
+                            TrainingSetConfig(window_frames=meta["training"]["window_frames"]), workers=args.jobs)
     if ts.manifest_hash != meta["training"]["manifest_hash"]:
         message = (f"the training set ({ts.manifest_hash[:12]}) is not the one the encoder was trained on "
                    f"({meta['training']['manifest_hash'][:12]})")

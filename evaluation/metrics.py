@@ -56,16 +56,18 @@ class MotionEvaluator:
         motion: Motion,
         source: tuple[Skeleton, RigMapping, Motion] | None = None,
         ground_truth: tuple[Skeleton, RigMapping, Motion] | None = None,
+        mesh: bool = True,
     ) -> dict:
-        """The metric dict of ``motion`` (on the character's skeleton)."""
+        """The metric dict of ``motion`` (on the character's skeleton); ``mesh=False`` leaves out the Pen
+        family and the floor penetration (the metrics that skin the mesh)."""
         sk = self.character.skeleton
-        pen = self.pen.evaluate(motion)
-        out = pen.as_dict()
+        pen = self.pen.evaluate(motion) if mesh else None
+        out = pen.as_dict() if mesh else {}
         out["curv"] = curvature(sk, self.mapping, motion)
         out["mse"] = None if ground_truth is None else position_error(sk, self.mapping, motion, *ground_truth)
         out["sem_sim"] = semantic_similarity(self.encoder, source, (sk, self.mapping, motion))
         out["foot_skate"] = foot_skating(sk, self.mapping, motion, source)
         out["foot_skate_weighted"] = foot_skating_weighted(sk, self.mapping, motion, self.floor)
-        out["floor_pen"] = floor_penetration(pen.lowest, self.floor)
+        out["floor_pen"] = floor_penetration(pen.lowest, self.floor) if mesh else None
         out["frames"] = motion.num_frames
         return out

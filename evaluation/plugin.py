@@ -4,22 +4,46 @@ from __future__ import annotations
 
 import argparse
 import json
+import weakref
+
+import numpy as np
 
 from refm_opt.plugins import Registry, ReportContext
 
 
-def report_metrics(ctx: ReportContext) -> dict:
-    """``metrics.init`` and ``metrics.final`` of a retargeting (target must have a mesh)."""
+_EVALUATORS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # character -> MotionEvaluator
+
+
+def _evaluator(character, mapping):
+    """The metric evaluator of ``character`` with ``mapping``, built once per character object and mapping
+    (a batch's items on one target reuse it)."""
     from evaluation.metrics import MotionEvaluator
 
+    known = _EVALUATORS.get(character)
+    if known is None or not np.array_equal(known.mapping.to_rig, mapping.to_rig):
+        known = _EVALUATORS[character] = MotionEvaluator(character, mapping)
+    return known
+
+
+def report_metrics(ctx: ReportContext) -> dict:
+    """``metrics.init`` and ``metrics.final`` of a retargeting (target must have a mesh); ``ctx.metrics ==
+    "fast"`` leaves out the mesh metrics (the Pen family)."""
     target = ctx.pair.target
     if target.character is None:
         return {"metrics": None}
-    evaluator = MotionEvaluator(target.character, target.mapping)
+    evaluator = _evaluator(target.character, target.mapping)
     source = (ctx.pair.source.skeleton, ctx.pair.source.mapping, ctx.source_motion)
-    init = evaluator.evaluate(ctx.init_motion, source)
-    final = init if ctx.final_motion is ctx.init_motion else evaluator.evaluate(ctx.final_motion, source)
+    mesh = ctx.metrics != "fast"
+    init = evaluator.evaluate(ctx.init_motion, source, mesh=mesh)
+    final = init if ctx.final_motion is ctx.init_motion else evaluator.evaluate(ctx.final_motion, source, mesh=mesh)
     return {"metrics": {"init": init, "final": dict(final)}}
+
+
+def batch_summary(rows: list[dict]) -> str:
+    """``refm batch``'s summary section: means with intervals over characters (``evaluation.batch_summary``)."""
+    from evaluation.batch_summary import batch_summary as summary
+
+    return summary(rows)
 
 
 def configure_eval(p: argparse.ArgumentParser) -> None:
@@ -75,3 +99,4 @@ def register(registry: Registry) -> None:
     """Entry point of the ``refm.plugins`` group."""
     registry.commands["eval"] = ("print the metrics of a motion on a target character", configure_eval, run_eval)
     registry.report_hooks.append(report_metrics)
+    registry.summaries.append(batch_summary)

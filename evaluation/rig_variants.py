@@ -25,33 +25,21 @@ from dataclasses import replace
 import numpy as np
 
 from refm_opt import quaternion as quat
-from refm_opt.canonical import SIDES
 from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import RigMapping
+from refm_opt.rig_edits import with_arms_below_horizontal
 from refm_opt.skeleton import Character
 from refm_opt.skinning import skin_vertices
 
-DOWN = np.array([0.0, -1.0, 0.0])
 VARIANTS = {"t-pose": 0.0, "arms-10": 10.0, "arms-20": 20.0, "arms+10": -10.0, "a-pose": 45.0}  # below horizontal
 
 
 def with_rest_arms(character: Character, mapping: RigMapping, degrees: float) -> Character:
     """``character`` bound with both upper arms (``LeftArm``, ``RightArm``) ``degrees`` below horizontal (module notes)."""
-    sk = character.skeleton
-    pos, world = sk.rest_world
-    rest = sk.rest_rotations.copy()
-    for side in SIDES:
-        arm, elbow = mapping.rig_index(f"{side}Arm"), mapping.rig_index(f"{side}ForeArm")
-        direction = pos[elbow] - pos[arm]
-        below = np.degrees(np.arcsin(np.clip(np.dot(direction, DOWN) / np.linalg.norm(direction), -1.0, 1.0)))
-        axis = np.cross(direction, DOWN)
-        turn = quat.from_axis_angle(axis / np.linalg.norm(axis), np.deg2rad(degrees - below))
-        parent_world = world[sk.parents[arm]]
-        rest[arm] = quat.multiply(quat.conjugate(parent_world), quat.multiply(turn, world[arm]))
-    new_pos, new_world = forward_kinematics(sk, rest[None], sk.offsets[:1], None)
+    sk = with_arms_below_horizontal(character.skeleton, mapping, degrees)
+    new_pos, new_world = forward_kinematics(sk, sk.rest_rotations[None], sk.offsets[:1], None)
     vertices = skin_vertices(character, new_pos, new_world)[0]
-    return replace(character, name=f"{character.name} arms {degrees:g} deg down", skeleton=replace(sk, rest_rotations=rest),
-                   vertices=vertices)
+    return replace(character, name=f"{character.name} arms {degrees:g} deg down", skeleton=sk, vertices=vertices)
 
 
 def with_rotated_frames(character: Character, seed: int = 0) -> Character:

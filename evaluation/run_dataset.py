@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", required=True)
     ap.add_argument("--data")
-    ap.add_argument("--methods", default="copy", help="comma-separated init[+refine][@mask][/align] names")
+    ap.add_argument("--methods", default="copy", help="comma-separated init[+refine][@mask][:free][/align] names")
     ap.add_argument("--baseline", default="copy")
     ap.add_argument("--max-frames", type=int, default=120, help="first N frames of each clip (after --fps)")
     ap.add_argument("--fps", type=float, default=30.0, help="resample clips to this rate first")

@@ -1,7 +1,8 @@
 """The learned package's extensions of ``refm``: ``train-encoder`` and the default semantic encoder.
 
 ``refm train-encoder -o DIR`` builds the training set from the shared data
-(``--data``, ``$REFM_DATA`` or ``../shared/data``) with a cache (``--cache``,
+(``--data``, ``$REFM_DATA`` or ``../shared/data``) on the training bodies
+(``learned.character_pool.training_bodies``) with a cache (``--cache``,
 default ``DIR/cache``), trains, keeps the best checkpoint as
 ``DIR/encoder.safetensors`` + ``.json``, prints the held-out table and
 writes it to ``DIR/heldout.json``; ``--install`` copies the checkpoint over
@@ -12,6 +13,7 @@ clip and character (no shared data) in well under a minute.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -24,6 +26,9 @@ def configure_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", help="shared data folder (default: $REFM_DATA or ../shared/data)")
     p.add_argument("--cache", help="training-set cache folder (default: OUTPUT/cache)")
     p.add_argument("--random-characters", type=int, default=6, help="random MPFB2 shape mixes besides the presets")
+    p.add_argument("--variants", type=int, default=32,
+                   help="bodies made from the presets and mixes (limbs scaled, rest arms, joints missing)")
+    p.add_argument("--jobs", type=int, default=2, help="processes building the training set")
     p.add_argument("--epochs", type=int, help="override the number of epochs")
     p.add_argument("--quick", action="store_true", help="tiny run on the embedded demo data (tests)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if OUTPUT/resume.pt exists")
@@ -49,7 +54,7 @@ QUICK_ENCODER = dict(layers=1, hidden=32, heads=2, mlp=64, embed_dim=16, patch_f
 def run_train(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from learned.character_pool import character_pool
+    from learned.character_pool import training_bodies
     from learned.checkpoint import load_encoder
     from learned.shipped import shipped_encoder_path
     from learned.encoder import EncoderConfig
@@ -66,11 +71,13 @@ def run_train(args: argparse.Namespace) -> int:
         encoder, train = EncoderConfig(**QUICK_ENCODER), QUICK
     else:
         data = shared_data(args.data)
-        clips, chars = shared_clips(data), character_pool(data, args.random_characters)
+        clips = shared_clips(data)
+        chars = training_bodies(data, clips, args.random_characters, args.variants)
         set_config, encoder, train = TrainingSetConfig(), EncoderConfig(), TrainConfig()
     if args.epochs is not None:
         train = replace(train, epochs=args.epochs)
-    ts = build_training_set(clips, chars, Path(args.cache) if args.cache else out / "cache", set_config)
+    ts = build_training_set(clips, chars, Path(args.cache) if args.cache else out / "cache", set_config,
+                            workers=args.jobs)
     print(f"training set: {ts.positions.shape[0]} views of {len(ts.identities)} identities on "
           f"{len(ts.characters)} characters ({ts.manifest_hash[:12]})")
     result = train_encoder(ts, out, encoder, train, resume=not args.no_resume)
@@ -102,5 +109,7 @@ def register(registry: Registry) -> None:
     from learned.shipped import shipped_encoder_path
 
     weights = shipped_encoder_path()
-    if weights.with_name(weights.name + ".safetensors").is_file():
+    file = weights.with_name(weights.name + ".safetensors")
+    if file.is_file():
         registry.semantic_model = default_semantic_model
+        registry.versions["semantic_encoder"] = hashlib.sha256(file.read_bytes()).hexdigest()

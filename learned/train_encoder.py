@@ -2,17 +2,21 @@
 
 Batches take ``identities_per_batch`` training identities and
 ``views_per_identity`` views of each (other characters or the other
-initialisation), so every anchor has positives. Adam at ``lr`` with cosine
+initialisation), so every anchor has positives, and ``hard_negatives``
+wrong motions made from them (``wrong_motions``: mirrored, an arm frozen,
+0.5 s later), each with a label of its own: negatives of every anchor, so
+the encoder learns to ignore the body without calling those the same motion. Adam at ``lr`` with cosine
 decay to ``lr_min`` over all steps; after every epoch the validation loss
 (a fixed, seeded batch of every validation identity) is measured, the
 checkpoint with the lowest one is kept (``out/encoder.safetensors`` +
 ``.json``) and ``out/resume.pt`` lets an interrupted run continue where it
 stopped (``resume=True``).
 
-Default budget (``TrainConfig()``, 2 cores): 14,520 views of 440
-identities (64 CMU clips, 33 views each; 339 train, 41 validation, 60 test),
-60 epochs of 11 batches of 128 windows: 13 minutes, after 5 minutes of
-building the set (measured on this project's 2-core machine). ``QUICK``
+Default budget (``TrainConfig()``, 2 cores): 42,680 views of 440
+identities (64 CMU clips, 97 views each; 339 train, 41 validation, 60 test),
+60 epochs of 11 batches of 128 windows and 32 wrong motions: 26 minutes,
+after 15 minutes of building the set with two processes (measured on this
+project's 2-core machine). ``QUICK``
 trains a few steps for tests.
 """
 
@@ -32,6 +36,7 @@ from learned.contrastive import supervised_contrastive_loss
 from learned.encoder import EncoderConfig, SemanticEncoderNet
 from learned.features import ENCODER_FPS, window_features
 from learned.training_set import TrainingSet
+from learned.wrong_motions import hard_negatives
 
 log = logging.getLogger(__name__)
 
@@ -48,9 +53,10 @@ class TrainConfig:
     temperature: float = 0.1
     seed: int = 0
     threads: int = 2
+    hard_negatives: int = 32  # wrong motions per batch (``wrong_motions.hard_negatives``), negatives of every anchor
 
 
-QUICK = TrainConfig(epochs=8, identities_per_batch=4, views_per_identity=3)
+QUICK = TrainConfig(epochs=8, identities_per_batch=4, views_per_identity=3, hard_negatives=3)
 
 
 def batch_tensors(ts: TrainingSet, views: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -133,7 +139,13 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
             ids = order[b * config.identities_per_batch:(b + 1) * config.identities_per_batch]
             if ids.size < 2:  # a lone identity has no negatives
                 ids = np.concatenate([ids, rng.choice(np.setdiff1d(train_ids, ids), 1)])
-            f, c, y = batch_tensors(ts, sample_views(ts, ids, config.views_per_identity, rng))
+            views = sample_views(ts, ids, config.views_per_identity, rng)
+            f, c, y = batch_tensors(ts, views)
+            if config.hard_negatives:
+                P, R = hard_negatives(ts, views, config.hard_negatives, rng)
+                fn, cn = window_features(torch.as_tensor(P), torch.as_tensor(R), ENCODER_FPS)
+                f, c = torch.cat([f, fn]), torch.cat([c, cn])
+                y = torch.cat([y, -1 - torch.arange(len(P), dtype=y.dtype)])  # a label of their own each
             loss = supervised_contrastive_loss(model(f, c), y, config.temperature)
             optimiser.zero_grad()
             loss.backward()

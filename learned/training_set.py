@@ -9,7 +9,8 @@ heading needs no canonicalisation here: the features are heading-free.
 
 Splits are by clip (``split="clip"``: the windows of a held-out clip never
 meet training), or by window for tiny sets (``split="window"``). One
-``.npz`` per clip is written atomically under ``cache/clips``; the manifest
+``.npz`` per clip is written atomically under ``cache/clips`` (by ``workers``
+processes, one clip each at a time; the files do not depend on how many); the manifest
 (``cache/manifest.json``) holds the hash of the inputs (clip bytes,
 character rest skeletons, this configuration, the ``refm_opt`` sources that
 retarget, ``RETARGET_SOURCES``), so an unchanged set is loaded, not rebuilt, and an interrupted
@@ -32,6 +33,7 @@ from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_write_text
 from refm_opt.io.loaders import LoadedTarget, load_clip
 from refm_opt.pipeline import RetargetOptions, retarget
+from refm_opt.processes import worker_context
 
 from learned.features import body_positions, rest_body_positions
 
@@ -170,8 +172,30 @@ def _split_identities(keys: list[tuple[str, int]], config: TrainingSetConfig) ->
     return np.array([split_of[k[0] if config.split == "clip" else k] for k in keys], dtype=np.int64)
 
 
+_POOL_INPUTS: tuple | None = None
+
+
+def _set_pool_inputs(characters: dict, config: TrainingSetConfig) -> None:
+    """Worker initialiser: the characters and configuration every task of the pool uses (passed once)."""
+    global _POOL_INPUTS
+    _POOL_INPUTS = (characters, config)
+
+
+def _write_clip_views(item: tuple[Path, Path], characters: dict | None = None,
+                      config: TrainingSetConfig | None = None) -> None:
+    """Write one clip's views to its cache file atomically (in a worker: the characters the parent set)."""
+    if characters is None:
+        characters, config = _POOL_INPUTS
+    clip, file = item
+    arrays = clip_views(clip, characters, config)
+    tmp = file.with_suffix(f".{os.getpid()}.tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, file)
+
+
 def build_training_set(clips: list[Path], characters: dict[str, LoadedTarget], cache: str | Path,
-                       config: TrainingSetConfig = TrainingSetConfig(), progress: bool = True) -> TrainingSet:
+                       config: TrainingSetConfig = TrainingSetConfig(), progress: bool = True,
+                       workers: int = 1) -> TrainingSet:
     """Build (or load, when the manifest matches) the training set of ``clips`` x ``characters``.
 
     Parameters
@@ -179,6 +203,7 @@ def build_training_set(clips: list[Path], characters: dict[str, LoadedTarget], c
     clips : source clip files (BVH, glTF).
     characters : name -> target (skeleton; mesh optional).
     cache : folder for the per-clip files and the manifest.
+    workers : processes building clips at once (forked where available, else spawned).
     """
     if config.split not in ("clip", "window"):
         raise InputError(f"unknown split {config.split!r}; use 'clip' or 'window'")
@@ -188,16 +213,24 @@ def build_training_set(clips: list[Path], characters: dict[str, LoadedTarget], c
     (cache / "clips").mkdir(parents=True, exist_ok=True)
     manifest = manifest_of(clips, characters, config)
     digest = _digest(manifest)
-    per_clip = {}
-    for p in tqdm(clips, desc="training set", unit="clip", disable=not progress):
+    per_clip, todo = {}, []
+    for p in clips:
         key = f"{p.parent.name}/{p.name}"
         file = cache / "clips" / f"{p.parent.name}__{p.stem}_{_digest({**manifest, 'clips': manifest['clips'][key]})[:12]}.npz"
-        if not file.is_file():
-            arrays = clip_views(p, characters, config)
-            tmp = file.with_suffix(".tmp.npz")
-            np.savez(tmp, **arrays)
-            os.replace(tmp, file)
         per_clip[key] = file
+        if not file.is_file():
+            todo.append((p, file))
+    bar = tqdm(total=len(clips), initial=len(clips) - len(todo), desc="training set", unit="clip", disable=not progress)
+    if workers > 1 and len(todo) > 1:
+        with worker_context().Pool(min(workers, len(todo)), initializer=_set_pool_inputs,
+                                   initargs=(characters, config)) as pool:
+            for _ in pool.imap_unordered(_write_clip_views, todo):
+                bar.update()
+    else:
+        for item in todo:
+            _write_clip_views(item, characters, config)
+            bar.update()
+    bar.close()
     atomic_write_text(cache / "manifest.json", json.dumps({**manifest, "hash": digest}, indent=1))
     return _assemble(per_clip, config, digest)
 

@@ -60,6 +60,9 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mask", choices=MASKS,
                    help=f"--refine direct: the joints it may change (default {DirectConfig.mask}: arm and leg chains; "
                         "overrides --config)")
+    p.add_argument("--contact-hold", choices=("on", "off"),
+                   help="--refine direct: hold each leg while the source's foot is on the floor, so the refinement "
+                        "leaves the feet where the initialisation put them (default on; overrides --config)")
     p.add_argument("--config", metavar="FILE",
                    help="TOML settings ([init.ik], [refine], [refine.solver], [refine.energy], [refine.pen]; an "
                         "[energy] table of weights as before); see refm_opt/config.py")
@@ -85,7 +88,8 @@ def _options(args: argparse.Namespace):
         target_map=args.target_map, source_units=args.source_units, target_units=args.target_units,
         source_base=args.source_base, target_base=args.target_base, align=args.align, animation=args.animation,
         source_bvh_positions=args.bvh_positions, target_bvh_positions=args.target_bvh_positions,
-        config=config.with_overrides(args.steps, args.mask, args.solver),
+        config=config.with_overrides(args.steps, args.mask, args.solver,
+                                     None if args.contact_hold is None else args.contact_hold == "on"),
     )
 
 
@@ -331,6 +335,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="characters", help="output folder")
     p.add_argument("--data", help="shared data folder (holding mpfb2/) or the mpfb2 folder; default $REFM_DATA")
     p.set_defaults(func=cmd_characters)
+
+    from refm_opt.batch import command as batch
+
+    p = sub.add_parser("batch", help="retarget many clips onto many characters (resumable; local pool or Ray)")
+    batch.configure(p)
+    p.set_defaults(func=batch.run)
 
     from refm_opt.plugins import registry
 

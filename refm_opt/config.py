@@ -43,9 +43,12 @@ class RetargetConfig:
     refine: DirectConfig = DirectConfig()
 
     def with_overrides(self, steps: int | None = None, mask: str | None = None,
-                       solver: str | None = None) -> "RetargetConfig":
-        """The config with the command line's ``--solver`` (a preset), ``--steps`` and ``--mask`` where given."""
+                       solver: str | None = None, contact_hold: bool | None = None) -> "RetargetConfig":
+        """The config with the command line's ``--solver`` (a preset), ``--steps``, ``--mask`` and
+        ``--contact-hold`` where given."""
         refine = self.refine if solver is None else self.refine.with_solver(solver)
+        if contact_hold is not None:
+            refine = replace(refine, contact_hold=contact_hold)
         if steps is not None:
             refine = replace(refine, solver=replace(refine.solver, steps=steps))
         if mask is not None:

@@ -158,11 +158,13 @@ def _log_preparation(clip: LoadedClip, target: LoadedTarget, motion: Motion, pai
     log.info("source clip: %d frames at %g fps; prepared in %.2f s", motion.num_frames, motion.fps, seconds)
 
 
-def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, with_metrics: bool = False) -> RetargetResult:
+def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, with_metrics: bool = False,
+             metrics: str = "all") -> RetargetResult:
     """Retarget a loaded clip onto a loaded target; the report carries timings and the mapping.
 
     ``with_metrics`` runs the installed report hooks (``refm_opt.plugins``), e.g. the evaluation
-    package's ``metrics.init`` and ``metrics.final``.
+    package's ``metrics.init`` and ``metrics.final``; ``metrics`` tells them how much: ``all``, or ``fast``
+    (no mesh metrics).
     """
     t0 = time.perf_counter()
     initialise, refine = INITIALISERS[options.init], REFINERS[options.refine]  # unknown names: InputError
@@ -204,7 +206,7 @@ def retarget(clip: LoadedClip, target: LoadedTarget, options: RetargetOptions, w
     report.update(refine_report)
     if with_metrics:
         t_metrics = time.perf_counter()
-        context = ReportContext(pair, canon, init_motion, refined)
+        context = ReportContext(pair, canon, init_motion, refined, metrics)
         for hook in registry().report_hooks:
             report.update(hook(context))
         report["timings_s"]["metrics"] = time.perf_counter() - t_metrics

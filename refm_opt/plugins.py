@@ -31,6 +31,7 @@ class ReportContext:
     source_motion: Motion  # the canonicalised source clip (source skeleton)
     init_motion: Motion
     final_motion: Motion
+    metrics: str = "all"  # "all", or "fast": the hooks skip what needs the mesh (the Pen metrics)
 
 
 class SemanticModel(Protocol):
@@ -47,13 +48,17 @@ class SemanticModel(Protocol):
 
 @dataclass
 class Registry:
-    """Commands (name -> (help, configure parser, run)), report hooks (context -> dict to merge) and
-    ``semantic_model``, a factory of the default semantic encoder (None: E_sem and Sem_sim are off)."""
+    """Commands (name -> (help, configure parser, run)), report hooks (context -> dict to merge),
+    ``semantic_model``, a factory of the default semantic encoder (None: E_sem and Sem_sim are off),
+    ``versions`` (model name -> version, e.g. a digest of the encoder's weights: batch config hashes cover
+    them) and ``summaries`` (batch result rows -> markdown sections, e.g. means with intervals)."""
 
     commands: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = (
         field(default_factory=dict))
     report_hooks: list[Callable[[ReportContext], dict]] = field(default_factory=list)
     semantic_model: Callable[[], SemanticModel] | None = None
+    versions: dict[str, str] = field(default_factory=dict)
+    summaries: list[Callable[[list[dict]], str]] = field(default_factory=list)
 
 
 @lru_cache(maxsize=1)

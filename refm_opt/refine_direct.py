@@ -68,6 +68,7 @@ from scipy.ndimage import gaussian_filter1d
 from refm_opt import quaternion as quat
 from refm_opt.energy.config import EnergyConfig, PenConfig
 from refm_opt.energy.pen_terms import pen_term_for
+from refm_opt.contact_hold import LegFreedom, leg_freedom
 from refm_opt.energy.problem import MASKS, EnergyProblem
 from refm_opt.errors import InputError
 from refm_opt.plugins import registry
@@ -111,6 +112,7 @@ class DirectConfig:
     overlap_frames: int = 40
     solve_fps: float = 60.0  # clips above this rate are solved at it and the correction carried back
     jobs: int = 0  # worker processes for clips of PARALLEL_WINDOWS windows or more (0: one per core; 1: none)
+    contact_hold: bool = True  # hold each leg while the source's foot is in contact (``contact_hold``)
 
     def with_solver(self, name: str) -> "DirectConfig":
         """This config with the solver preset ``name`` (``SOLVER_PRESETS``): its direction smoothing and solver."""
@@ -170,10 +172,11 @@ def semantic_model(pair: RigPair, motion: Motion, energy: EnergyConfig):
 
 
 def direct_problem(pair: RigPair, motion: Motion, config: DirectConfig, term,
-                   sem=None, source: Motion | None = None) -> EnergyProblem:
+                   sem=None, source: Motion | None = None, freedom: np.ndarray | None = None) -> EnergyProblem:
     """The energy of ``motion`` on the target, weights in natural units (``energy.problem``).
 
-    ``term``: E_pen or None; ``sem``: a semantic model (or None) with ``source``, the source frames of ``motion``.
+    ``term``: E_pen or None; ``sem``: a semantic model (or None) with ``source``, the source frames of ``motion``;
+    ``freedom``: (T, J) step fractions per frame and joint (``contact_hold.leg_freedom``) or None.
     """
     tgt = pair.target
     semantic = sem_target = None
@@ -181,7 +184,7 @@ def direct_problem(pair: RigPair, motion: Motion, config: DirectConfig, term,
         semantic = sem.embedding_function(tgt.skeleton, tgt.mapping, motion.num_frames, motion.fps)
         sem_target = sem.embed(pair.source.skeleton, pair.source.mapping, source).T
     return EnergyProblem(tgt.skeleton, tgt.mapping, motion, config.energy, config.mask, term, config.pen.stride(motion.fps),
-                         semantic, sem_target)
+                         semantic, sem_target, freedom=freedom)
 
 
 def direction_provider(motion: Motion, config: DirectConfig):
@@ -189,16 +192,17 @@ def direction_provider(motion: Motion, config: DirectConfig):
     return SmoothedGradient(config.temporal_sigma_s * motion.fps)
 
 
-def _solve_window(pair: RigPair, motion: Motion, config: DirectConfig, term, sem, source):
-    problem = direct_problem(pair, motion, config, term, sem, source)
+def _solve_window(pair: RigPair, motion: Motion, config: DirectConfig, term, sem, source, freedom):
+    problem = direct_problem(pair, motion, config, term, sem, source, freedom)
     return solve(problem, direction_provider(motion, config), config.solver)
 
 
 def _solve_windows(pair: RigPair, motion: Motion, source_part, config: DirectConfig,
-                   term, sem) -> tuple[np.ndarray, list, list[tuple[int, int]]]:
+                   term, sem, freedom: LegFreedom | None) -> tuple[np.ndarray, list, list[tuple[int, int]]]:
     """Refined rotations (T, J, 4) of ``motion`` by overlapping windows, the solver results and the windows.
 
-    ``source_part(a, b)``: the source frames of ``motion``'s frames ``a:b`` (E_sem's), or None.
+    ``source_part(a, b)``: the source frames of ``motion``'s frames ``a:b`` (E_sem's), or None;
+    ``freedom``: the step fractions (``contact_hold``) or None.
     """
     T = motion.num_frames
     windows = _windows(T, config.window_frames, config.overlap_frames)
@@ -211,7 +215,7 @@ def _solve_windows(pair: RigPair, motion: Motion, source_part, config: DirectCon
     if len(windows) >= PROGRESS_WINDOWS:
         bar = progress_bar(total=len(windows), desc="refine direct", unit="window", leave=False)
     try:
-        for k, res in enumerate(_window_results(pair, motion, source_part, config, term, sem, windows)):
+        for k, res in enumerate(_window_results(pair, motion, source_part, config, term, sem, freedom, windows)):
             a, b = windows[k]
             if bar is not None:
                 bar.update(1)
@@ -241,16 +245,17 @@ def _solve_windows(pair: RigPair, motion: Motion, source_part, config: DirectCon
 
 
 def _window_results(pair: RigPair, motion: Motion, source_part, config: DirectConfig,
-                    term, sem, windows: list[tuple[int, int]]):
+                    term, sem, freedom: LegFreedom | None, windows: list[tuple[int, int]]):
     """The solver result of every window, in order: in this process, or by worker processes (module notes).
 
     Workers get at most ``IN_FLIGHT`` windows each ahead of the results taken, so the source parts made for
     them (``source_part``) stay few on long clips.
     """
     jobs = _worker_count(config, len(windows))
+    part = lambda a, b: None if freedom is None else freedom.window(a, b)  # noqa: E731
     if jobs <= 1:
         for a, b in windows:
-            yield _solve_window(pair, motion.frames(a, b), config, term, sem, source_part(a, b))
+            yield _solve_window(pair, motion.frames(a, b), config, term, sem, source_part(a, b), part(a, b))
         return
     bare = replace(pair, source=replace(pair.source, motion=None), target=replace(pair.target, motion=None))
     ctx = multiprocessing.get_context("spawn")
@@ -258,7 +263,7 @@ def _window_results(pair: RigPair, motion: Motion, source_part, config: DirectCo
                              initargs=(bare, config, sem is not None)) as pool:
         pending: deque = deque()
         for a, b in windows:
-            pending.append(pool.submit(_worker_solve, motion.frames(a, b), source_part(a, b)))
+            pending.append(pool.submit(_worker_solve, motion.frames(a, b), source_part(a, b), part(a, b)))
             if len(pending) >= IN_FLIGHT * jobs:
                 yield pending.popleft().result()
         while pending:
@@ -286,9 +291,9 @@ def _worker_start(pair: RigPair, config: DirectConfig, with_sem: bool) -> None:
     _WORKER.update(pair=pair, config=config, term=term, sem=sem)
 
 
-def _worker_solve(part: Motion, source: Motion | None):
+def _worker_solve(part: Motion, source: Motion | None, freedom: np.ndarray | None):
     w = _WORKER
-    return _solve_window(w["pair"], part, w["config"], w["term"], w["sem"], source)
+    return _solve_window(w["pair"], part, w["config"], w["term"], w["sem"], source, freedom)
 
 
 def _carry_back(initial: Motion, low_initial: np.ndarray, low_refined: np.ndarray, low_fps: float) -> np.ndarray:
@@ -300,6 +305,20 @@ def _carry_back(initial: Motion, low_initial: np.ndarray, low_refined: np.ndarra
         delta = slerp_frames(quat.sign_continuity(delta, axis=0), low_fps, initial.fps, initial.num_frames)
         rot[:, changed] = quat.normalize(quat.multiply(delta, initial.rotations[:, changed]))
     return rot
+
+
+def solve_freedom(pair: RigPair, motion: Motion, config: DirectConfig, solve_fps: float,
+                  solve_frames: int) -> tuple[LegFreedom | None, str]:
+    """The solver's step fractions at the solve rate (``contact_hold``) and the report's line."""
+    if not config.contact_hold:
+        return None, "off"
+    source = pair.source.motion
+    if source is None or source.num_frames != motion.num_frames:
+        return None, "off: the source clip's frames are not those of the motion"
+    freedom = leg_freedom(pair, source)
+    if solve_frames != motion.num_frames:  # linear in time, as the motion is resampled
+        freedom = freedom.resampled(np.arange(solve_frames) / solve_fps, motion.fps)
+    return freedom, f"on: {freedom.held_share():.0%} of the leg frames held or eased"
 
 
 def refine_direct(pair: RigPair, motion: Motion, config: DirectConfig | None = None) -> tuple[Motion, dict]:
@@ -326,12 +345,13 @@ def refine_direct(pair: RigPair, motion: Motion, config: DirectConfig | None = N
     solve_fps = motion.fps if rate is None else rate
     # Each window's source frames at the solve rate, made when the window is (no resampled copy of a long source).
     source_part = lambda a, b: None if source is None else resample_window(source, solve_fps, a, b)  # noqa: E731
+    freedom, hold_note = solve_freedom(pair, motion, config, solve_fps, solve_frames)
     if rate is not None:
         low = resample(motion, rate)
-        low_rot, results, windows = _solve_windows(pair, low, source_part, config, term, sem)
+        low_rot, results, windows = _solve_windows(pair, low, source_part, config, term, sem, freedom)
         rot = _carry_back(motion, low.rotations, low_rot, rate)
     else:
-        rot, results, windows = _solve_windows(pair, motion, source_part, config, term, sem)
+        rot, results, windows = _solve_windows(pair, motion, source_part, config, term, sem, freedom)
     out = Motion(rot, motion.root_translation, motion.fps, motion.joint_translations)
     log.info("direct: %d window(s) at %g fps, mask %s, E_pen %s, E_sem %s; %d steps accepted in all, stops %s",
              len(results), solve_fps, config.mask, config.pen.formulation if with_pen else "off", sem_note,
@@ -348,6 +368,7 @@ def refine_direct(pair: RigPair, motion: Motion, config: DirectConfig | None = N
         "sem": sem_note,
         "pen": config.pen.formulation if with_pen else ("off: weight 0" if energy.pen <= 0 else "off: the target has no mesh"),
         "mask": config.mask,
+        "contact_hold": hold_note,
         "timings_s": {"total": time.perf_counter() - t0,
                       "energy_evaluations": sum(r.timings_s["energy_evaluations"] for r in results)},
     })

@@ -8,7 +8,8 @@ the editable mask and the window's source embeddings); a provider that
 needs no gradient makes the loop evaluate none (value-only evaluations
 throughout). The loop projects
 it on each quaternion's tangent space and onto the editable joints,
-normalises it over the clip and searches a step along it: ``grid`` (the
+scales it by the problem's ``freedom`` per frame and joint where it has one
+(held legs during foot contacts, ``contact_hold``), normalises it over the clip and searches a step along it: ``grid`` (the
 report's) tries the step sizes A = {0, 0.02, 0.05, 0.1} and keeps the
 candidate of lowest energy; ``adaptive`` (``adaptive_step``) tries one
 step, shorter ones where it does not descend and one model step where it
@@ -146,12 +147,15 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
     n_evals = 1
     line_search = 0.0
     pairs: list[tuple[np.ndarray, np.ndarray, float]] = []  # quasi-Newton memory (s, y, 1 / s.y)
+    weight = step_weight(problem)
     for step in range(config.steps):
         context = StepContext(step, rot, grad, problem.initial, problem.skeleton, problem.mapping,
                               problem.editable_mask, problem.sem_target)
-        d = quasi_newton_direction(provider, context, pairs) if pairs else provider(context)
+        d = quasi_newton_direction(provider, context, pairs, weight) if pairs else provider(context)
         d = quat.tangent_project(d, rot)
         d[:, ~problem.editable_mask] = 0.0
+        if problem.freedom is not None:
+            d *= problem.freedom[:, :, None]
         norms = np.sqrt(np.sum(d[:, problem.editable_mask] ** 2, axis=-1))
         scale = float(norms.max() if config.normalise == "max" else np.sqrt(np.mean(norms**2)))
         if scale < 1e-12:
@@ -179,7 +183,7 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
             _, _, new_grad = problem.evaluate(new_rot)
             n_evals += 1
             if config.memory:
-                pairs = _remember(pairs, rot, grad, new_rot, new_grad, problem.editable_mask, config.memory)
+                pairs = _remember(pairs, rot, grad, new_rot, new_grad, weight, config.memory)
             grad = new_grad
         rot = new_rot
         energies.append(energy)
@@ -193,37 +197,51 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
                        {"total": time.perf_counter() - t0, "energy_evaluations": n_evals, "line_search": line_search})
 
 
+def step_weight(problem: EnergyProblem) -> np.ndarray:
+    """(T, J, 1) share of a step the solver takes at each frame and joint: the editable mask times ``freedom``."""
+    w = np.broadcast_to(problem.editable_mask[None, :].astype(float), problem.rot0.shape[:2])
+    return (w if problem.freedom is None else w * problem.freedom)[:, :, None]
+
+
 def _remember(pairs: list, rot: np.ndarray, grad: np.ndarray, new_rot: np.ndarray, new_grad: np.ndarray,
-              mask: np.ndarray, memory: int) -> list:
+              weight: np.ndarray, memory: int) -> list:
     """The quasi-Newton memory with the pair of this step: s = the rotation change, y = the change of the
-    tangent-projected gradient (T, J, 4 each, zero off the ``mask`` joints), kept where s.y > 0 (curvature)."""
-    s = np.where(mask[None, :, None], new_rot - rot, 0.0)
-    y = np.where(mask[None, :, None], quat.tangent_project(new_grad, new_rot) - quat.tangent_project(grad, rot), 0.0)
+    tangent-projected gradient (T, J, 4 each, times the ``step_weight`` (T, J, 1): zero where the solver takes no
+    step), kept where s.y > 0 (curvature)."""
+    s = np.where(weight > 0, new_rot - rot, 0.0)
+    y = weight * (quat.tangent_project(new_grad, new_rot) - quat.tangent_project(grad, rot))
     sy = float(np.sum(s * y))
     if sy <= 1e-12 * np.sqrt(float(np.sum(s * s)) * float(np.sum(y * y))):
         return pairs
     return (pairs + [(s, y, 1.0 / sy)])[-memory:]
 
 
-def quasi_newton_direction(provider: DirectionProvider, context: StepContext, pairs: list) -> np.ndarray:
+def quasi_newton_direction(provider: DirectionProvider, context: StepContext, pairs: list,
+                           weight: np.ndarray | None = None) -> np.ndarray:
     """L-BFGS two-loop direction (T, J, 4) from ``pairs`` (``_remember``), with the provider as the initial
-    inverse Hessian: ``H0 q = -gamma provider(q)`` (the time smoothing for ``SmoothedGradient``), ``gamma =
-    s.y / y.H0 y`` of the newest pair. Falls back to the provider's own direction if the result does not descend."""
+    inverse Hessian: ``H0 q = -gamma W provider(q)`` (the time smoothing for ``SmoothedGradient``; ``W`` the
+    ``step_weight`` (T, J, 1), default the editable mask), ``gamma = s.y / y.H0 y`` of the newest pair, all in
+    the weighted gradient ``W g``. Falls back to the provider's own direction where the newest ``y`` has almost
+    no ``H0`` component (``y.H0 y`` under 1e-6 of ``|y| |H0 y|``: the smoothing removes a high-frequency ``y``, and
+    ``gamma`` would explode) or where the result does not descend."""
     grad = context.gradient
-    q = quat.tangent_project(grad, context.rotations)
-    q = np.where(context.editable_mask[None, :, None], q, 0.0)
+    if weight is None:
+        weight = context.editable_mask[None, :, None].astype(float)
+    q = weight * quat.tangent_project(grad, context.rotations)
     alphas = []
     for s, y, rho in reversed(pairs):
         alphas.append(rho * float(np.sum(s * q)))
         q = q - alphas[-1] * y
     s, y, _ = pairs[-1]
-    precondition = lambda v: -provider(replace(context, gradient=v))  # noqa: E731
+    precondition = lambda v: -weight * provider(replace(context, gradient=v))  # noqa: E731
     h0y = precondition(y)
-    gamma = float(np.sum(s * y)) / max(float(np.sum(y * h0y)), 1e-300)
-    r = gamma * precondition(q)
+    yh0y = float(np.sum(y * h0y))
+    if not yh0y > 1e-6 * float(np.linalg.norm(y) * np.linalg.norm(h0y)):
+        return provider(context)  # the smoothing all but removes y: no scale for H0 from this pair
+    r = (float(np.sum(s * y)) / yh0y) * precondition(q)
     for (s, y, rho), alpha in zip(pairs, reversed(alphas)):
         r = r + s * (alpha - rho * float(np.sum(y * r)))
-    if not float(np.sum(grad * r)) > 0:  # -r is not a descent direction
+    if not (np.all(np.isfinite(r)) and float(np.sum(grad * r)) > 0):  # -r is not a descent direction
         return provider(context)
     return -r
 
@@ -327,6 +345,8 @@ def solve_converged(problem: EnergyProblem, provider: DirectionProvider = gradie
             best.update(energy=e, rotations=rot, terms=t)
         q, gq = rot[:, mask], g[:, mask]
         gu = (gq - np.sum(gq * q, axis=-1, keepdims=True) * q) / np.linalg.norm(u, axis=-1, keepdims=True)
+        if problem.freedom is not None:  # held entries get no gradient, so L-BFGS never moves them
+            gu *= problem.freedom[:, mask, None]
         return e, gu.ravel()
 
     res = minimize(fun, base[:, mask].ravel(), jac=True, method="L-BFGS-B",

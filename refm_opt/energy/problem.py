@@ -77,13 +77,19 @@ class EnergyProblem:
         with ``sem_target`` (D, W) the source's window embeddings.
     units : how the weights apply (module notes): ``"natural"`` (the report's weights as they are) or
         ``"raw"`` (each weight multiplies its term's formula).
+    freedom : optional (T, J) in [0, 1]: how much of each step the solvers take at each frame and joint
+        (``refm_opt.contact_hold``: 0 holds a leg while its foot is in contact); not part of the energy.
     """
 
     def __init__(self, skeleton: Skeleton, mapping: RigMapping, initial: Motion, config: EnergyConfig = EnergyConfig(),
                  mask: str = "core22_limbs", pen_term: PenTerm | None = None, pen_stride: int = 1,
-                 semantic=None, sem_target: np.ndarray | None = None, units: str = "natural"):
+                 semantic=None, sem_target: np.ndarray | None = None, units: str = "natural",
+                 freedom: np.ndarray | None = None):
         if units not in UNITS:
             raise ValueError(f"units must be one of {UNITS}, got {units!r}")
+        if freedom is not None and np.shape(freedom) != (initial.num_frames, skeleton.num_joints):
+            raise ValueError(f"freedom must be (T, J) = {(initial.num_frames, skeleton.num_joints)}, got {np.shape(freedom)}")
+        self.freedom = None if freedom is None else np.asarray(freedom, dtype=float)
         self.skeleton = skeleton
         self.mapping = mapping
         self.initial = initial

@@ -17,7 +17,10 @@ Starting from the copied rotations (``copy_init``):
    and toe joints (``contacts``); during a heel contact the ankle is
    pinned, during a toe-only contact the toe is (the ankle then follows
    the copied foot orientation around it), fading in and out over
-   ``blend_s``. Ankle and toe are kept above their floor heights (their
+   ``blend_s``. While heel and toe are both in contact (a flat foot) the
+   foot also turns about the pinned ankle to hold the toe at its pin
+   (``_aim_feet``): the copied foot orientation alone slid the toes at
+   about 0.05 m/s over the shared clips. Ankle and toe are kept above their floor heights (their
    rest heights above the lowest rest vertex; without a target mesh, the
    lowest the source's go, mapped). Where a foot target is out
    of reach, the hips are lowered just enough (a temporal max filter and a
@@ -52,7 +55,7 @@ are still).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
@@ -68,7 +71,7 @@ from refm_opt.retarget.copy_init import copy_rotations
 from refm_opt.retarget.root_placement import contact_clearance, foot_indices, root_from_hips, target_clearance
 from refm_opt.rig import RigPair
 from refm_opt.rig_measures import rest_leg_length
-from refm_opt.retarget.two_bone_ik import Chain, apply_chain_deltas, solve_two_bone
+from refm_opt.retarget.two_bone_ik import Chain, apply_chain_deltas, solve_two_bone, subtree
 from refm_opt.skeleton import Motion
 
 FORWARD = np.array([0.0, 0.0, 1.0])  # the reference poses face +Z
@@ -167,12 +170,15 @@ class _Mapper:
 @dataclass(frozen=True)
 class FootPlan:
     """One foot's ankle target (T, 3), metres, its final heel (ankle) and toe contact frames (T,) bool,
-    and how far (T,) m the floor heights lifted the target."""
+    how far (T,) m the floor heights lifted the target, and the toe's pin (T, 3), metres, with the weight
+    (T,) in [0, 1] of aiming the foot at it (heel and toe both pinned: a flat foot)."""
 
     target: np.ndarray
     heel: np.ndarray
     toe: np.ndarray
     lift: np.ndarray
+    toe_target: np.ndarray
+    toe_aim: np.ndarray
 
 
 def _plan_foot(pair: RigPair, mapper: _Mapper, side: str, cs: Chain, ct: Chain, t_pos: np.ndarray,
@@ -195,6 +201,7 @@ def _plan_foot(pair: RigPair, mapper: _Mapper, side: str, cs: Chain, ct: Chain, 
     heel = np.zeros(T, bool)
     toe = np.zeros(T, bool)
     target = free
+    toe_target, toe_aim = free + toe_offset, np.zeros(T)
     if options.contacts:
         blend = max(1, int(round(options.contact.blend_s * fps)))
         heel = detect_contacts(mapper.s_pos[:, cs.end], fps, leg_s, options.contact)
@@ -211,12 +218,13 @@ def _plan_foot(pair: RigPair, mapper: _Mapper, side: str, cs: Chain, ct: Chain, 
         if has_toe:
             off_t, w_t = pin_offsets(free + toe_offset, toe, floor_toe, blend)
             correction += ((1.0 - w_h) * w_t)[:, None] * off_t
+            toe_target, toe_aim = free + toe_offset + off_t, w_h * w_t
         target = free + correction
     lift = np.maximum(floor_ankle - target[:, 1], 0.0)
     if has_toe:
         lift = np.maximum(lift, floor_toe - (target[:, 1] + toe_offset[:, 1]))
     target = target + lift[:, None] * UP
-    return FootPlan(target, heel, toe, lift)
+    return FootPlan(target, heel, toe, lift, toe_target, toe_aim)
 
 
 def _hips_drop(t_pos: np.ndarray, legs: list[tuple[Chain, np.ndarray]], window: int) -> np.ndarray:
@@ -320,7 +328,7 @@ def segments(pair: RigPair, motion: Motion, options: IKOptions = IKOptions()) ->
 def plan_feet(pair: RigPair, motion: Motion, options: IKOptions = IKOptions()) -> dict[str, FootPlan]:
     """The foot plan (ankle target, final heel and toe contacts) of each leg mapped on both rigs, by side."""
     parts = [_base(pair, motion.frames(a, b), options).plans for a, b in segments(pair, motion, options)]
-    return {side: FootPlan(*(np.concatenate([getattr(p[side], f) for p in parts]) for f in ("target", "heel", "toe", "lift")))
+    return {side: FootPlan(*(np.concatenate([getattr(p[side], f.name) for p in parts]) for f in fields(FootPlan)))
             for side in parts[0]}
 
 
@@ -338,6 +346,28 @@ def ik_retarget(pair: RigPair, motion: Motion, options: IKOptions = IKOptions())
         return parts[0]
     rotations = quat.sign_continuity(np.concatenate([p.rotations for p in parts]), axis=0)
     return Motion(rotations, np.concatenate([p.root_translation for p in parts]), motion.fps)
+
+
+def _aim_feet(pair: RigPair, world: np.ndarray, root: np.ndarray, legs: list, plans: dict) -> np.ndarray:
+    """World rotations (T, J, 4) with each foot turned about its ankle toward its toe pin, by its aim weight.
+
+    While heel and toe are both in contact the ankle is pinned but the copied foot orientation would still
+    slide the toe; the swing that turns the ankle-to-toe bone onto the pin holds it (``FootPlan.toe_aim``).
+    """
+    tskel = pair.target.skeleton
+    aims = [(ct, pair.target.mapping.rig_index(side + "ToeBase"), plans[side]) for side, _, ct in legs
+            if plans[side].toe_aim.any() and pair.target.mapping.rig_index(side + "ToeBase") >= 0]
+    if not aims:
+        return world
+    pos, _ = forward_kinematics(tskel, local_from_world(tskel, world), root)
+    out = world.copy()
+    for ct, toe, plan in aims:
+        ankle = pos[:, ct.end]
+        swing = quat.between_vectors(pos[:, toe] - ankle, plan.toe_target - ankle)
+        turn = quat.slerp(quat.identity((len(ankle),)), swing, plan.toe_aim)
+        below = subtree(tskel, ct.end)
+        out[:, below] = quat.multiply(turn[:, None], out[:, below])
+    return out
 
 
 def _ik_segment(pair: RigPair, motion: Motion, options: IKOptions) -> Motion:
@@ -362,6 +392,7 @@ def _ik_segment(pair: RigPair, motion: Motion, options: IKOptions) -> Motion:
         hint = _pole_hint(pair, world, ct.middle, FORWARD)
         d_root, d_mid, _ = solve_two_bone(t_pos[:, ct.root], t_pos[:, ct.middle], t_pos[:, ct.end], target, hint)
         world = apply_chain_deltas(tskel, world, ct, d_root, d_mid)
+    world = _aim_feet(pair, world, root, legs, plans)
     arms = _limb_pairs(pair, ("Arm", "ForeArm", "Hand"))
     if options.hands and arms:
         hand_targets = _hand_targets(pair, s_pos, t_pos, arms, options)

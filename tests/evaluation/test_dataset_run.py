@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from evaluation.dataset import Pair, method_options, read_rows, refresh_rows, run_pairs
+from evaluation.dataset import Pair, read_rows, refresh_rows, run_pairs
+from refm_opt.methods import method_options
 from refm_opt.errors import InputError
 
 
@@ -32,6 +33,12 @@ def test_method_names_carry_init_refine_and_mask():
     assert (ik.init, ik.refine, ik.mask, ik.frames, ik.fps) == ("ik", "direct", "core22_limbs", "0:10", 30.0)
     wide = method_options("copy+direct@all")
     assert (wide.init, wide.refine, wide.mask) == ("copy", "direct", "all")
+    free = method_options("ik+direct:free/rest")
+    assert (free.init, free.refine, free.align, free.config.refine.contact_hold) == ("ik", "direct", "rest", False)
+    assert method_options("ik+direct").config.refine.contact_hold
+    for bad in ("jump", "copy+dance", "ik+direct:loose"):
+        with pytest.raises(InputError, match="unknown"):
+            method_options(bad)
 
 
 def test_unknown_mask_is_a_failed_row(tmp_path, demo_paths):

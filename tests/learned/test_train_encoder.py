@@ -1,6 +1,7 @@
 """Encoder training: a quick run lowers the validation loss, resumes, reuses its cached set; the checkpoint."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -80,3 +81,48 @@ def test_random_characters_are_valid_and_seeded(shared_data):
     assert a == b and 0.1 <= a.age <= 1.0 and abs(sum(a.races.values()) - 1.0) < 1e-9
     pool = character_pool(shared_data, random_count=1, presets=False, shipped=False)
     assert list(pool) == ["random_00"] and pool["random_00"].character.num_vertices > 1000
+
+
+def test_pool_build_writes_the_same_set_as_one_process(tmp_path):
+    import shutil
+
+    from learned.plugin import quick_inputs
+    from learned.training_set import TrainingSetConfig, build_training_set
+
+    (clip,), chars = quick_inputs()
+    clips = []
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        clips.append(Path(shutil.copy(clip, tmp_path / name / clip.name)))
+    config = TrainingSetConfig(window_frames=20, split="window", val_fraction=0.25, test_fraction=0.15)
+    one = build_training_set(clips, chars, tmp_path / "one", config, progress=False, workers=1)
+    two = build_training_set(clips, chars, tmp_path / "two", config, progress=False, workers=2)
+    assert one.manifest_hash == two.manifest_hash
+    np.testing.assert_array_equal(one.positions, two.positions)
+    np.testing.assert_array_equal(one.identity, two.identity)
+    assert one.characters == two.characters and len(list((tmp_path / "two" / "clips").glob("*tmp*"))) == 0
+
+
+def test_motion_checks_score_right_and_wrong_motions(quick_run, tmp_path):
+    from learned.heldout import motion_checks
+    from learned.wrong_motions import frozen_arm, mirrored
+    from learned.plugin import quick_inputs
+    from learned.training_set import TrainingSetConfig, build_training_set
+
+    clips, chars = quick_inputs()
+    config = TrainingSetConfig(window_frames=20, split="window", val_fraction=0.25, test_fraction=0.15)
+    ts = build_training_set(clips, chars, quick_run / "cache", config, progress=False)
+    P = ts.positions[0]
+    np.testing.assert_array_equal(mirrored(mirrored(P)), P)
+    frozen = frozen_arm(P)
+    np.testing.assert_allclose(frozen[0], P[0])
+    from learned.features import BODY_JOINTS
+
+    arm, hand = BODY_JOINTS.index("RightArm"), BODY_JOINTS.index("RightHand")
+    np.testing.assert_allclose(frozen[:, hand] - frozen[:, arm], np.broadcast_to(P[0, hand] - P[0, arm], (len(P), 3)),
+                               atol=1e-6)
+    model, _ = load_encoder(quick_run / "encoder")
+    checks = motion_checks(model, ts, "train")
+    for key in ("copy", "ik", "mirrored", "frozen_arm", "shifted", "retrieval_top1"):
+        assert -1.0 <= checks[key] <= 1.0, key
+    assert "other_clip" not in checks  # one clip: no other clip to compare with

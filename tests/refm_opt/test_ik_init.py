@@ -127,7 +127,32 @@ def test_ik_cuts_foot_skating_on_the_demo(demo_clip, demo_target):
         source = (r.pair.source.skeleton, r.pair.source.mapping, r.pair.source.motion)
         skate[init] = foot_skating(demo_target.skeleton, r.pair.target.mapping, r.motion, source)
     print("foot skate during the source's contacts, copy / ik (m/s):", skate)
-    assert skate["ik"] < 0.5 * skate["copy"]
+    assert skate["ik"] < 0.3 * skate["copy"]
+
+
+def test_flat_foot_holds_the_toe_as_well_as_the_ankle(demo_clip, demo_target):
+    """While heel and toe are both down, the toe stays at its pin (the copied foot orientation alone slid it)."""
+    from refm_opt.kinematics import motion_world
+    from refm_opt.retarget.ik_init import plan_feet
+
+    r = retarget(demo_clip, demo_target, RetargetOptions(init="ik"))
+    plans = plan_feet(r.pair, r.pair.source.motion)
+    pos, _ = motion_world(demo_target.skeleton, r.motion)
+    checked = 0
+    for side, plan in plans.items():
+        flat = plan.toe_aim > 1.0 - 1e-9
+        toe = pos[:, r.pair.target.mapping.rig_index(side + "ToeBase")]
+        assert flat.sum() > 10
+        ankle = pos[flat, r.pair.target.mapping.rig_index(side + "Foot")]
+        # on the ray from the pinned ankle to the toe's pin, at the foot's own length
+        aim = plan.toe_target[flat] - ankle
+        along = np.sum((toe[flat] - ankle) * aim, axis=1) / np.linalg.norm(aim, axis=1)
+        np.testing.assert_allclose(along, np.linalg.norm(toe[flat] - ankle, axis=1), rtol=1e-6)
+        steps = flat[1:] & flat[:-1]
+        speed = np.linalg.norm(np.diff(toe[:, [0, 2]], axis=0), axis=1)[steps] * r.motion.fps
+        assert speed.mean() < 0.01
+        checked += 1
+    assert checked == 2
 
 
 def test_unreachable_targets_give_straight_finite_limbs():

@@ -201,7 +201,8 @@ def test_clips_above_the_solve_rate_carry_the_correction_back(copied):
 
     pair = copied.pair
     fast = resample(copied.motion, 120.0)
-    config = DirectConfig(energy=EnergyConfig(sem=0.0))  # the source's frames are those of neither clip below
+    # The source's frames are those of neither clip below (so neither E_sem nor the contact hold applies to both).
+    config = DirectConfig(energy=EnergyConfig(sem=0.0), contact_hold=False)
     out, report = refine_direct(pair, fast, config)
     assert report["energy"]["solve_fps"] == 60.0
     assert out.num_frames == fast.num_frames and out.fps == 120.0
