@@ -31,6 +31,7 @@ import numpy as np
 from refm_opt.canonical import topology
 from refm_opt.io.loaders import LoadedTarget
 from refm_opt.mapping.rig_mapping import RigMapping, map_rig
+from refm_opt.retarget.two_bone_ik import subtree
 from refm_opt.rig_edits import with_arms_below_horizontal, with_bone_scales, without_joints
 
 _SIDED = {"upper_arm": ("ForeArm",), "forearm": ("Hand",), "thigh": ("Leg",), "shin": ("Foot",),
@@ -120,19 +121,10 @@ def apply_variant(target: LoadedTarget, variant: BodyVariant, name: str) -> Load
             if j >= 0:
                 dropped.add(j)
                 if d == FINGERS:  # the finger's end joints and extras go with it
-                    dropped.update(k for k in range(sk.num_joints) if _descends(sk.parents, k, j))
+                    dropped.update(int(k) for k in np.flatnonzero(subtree(sk, j)))
     if dropped:
         sk = without_joints(sk, dropped)
     return LoadedTarget(Path(f"{name}.bvh"), sk)
-
-
-def _descends(parents: np.ndarray, joint: int, ancestor: int) -> bool:
-    p = int(parents[joint])
-    while p >= 0:
-        if p == ancestor:
-            return True
-        p = int(parents[p])
-    return False
 
 
 def variant_pool(bases: dict[str, LoadedTarget], count: int, seed: int, extreme: bool = False,

@@ -27,21 +27,14 @@ import numpy as np
 import torch
 
 from learned.encoder import SemanticEncoderNet
-from learned.features import ENCODER_FPS
-from learned.train_encoder import batch_tensors
+from learned.features import ENCODER_FPS, window_features
 from learned.training_set import TrainingSet
 from learned.wrong_motions import frozen_arm, mirrored, shifted
 
 
 def embed_views(model: SemanticEncoderNet, ts: TrainingSet, views: np.ndarray, batch: int = 256) -> np.ndarray:
     """Embeddings (n, D) of training-set views, without gradients."""
-    model.eval()
-    out = []
-    with torch.no_grad():
-        for a in range(0, views.size, batch):
-            f, c, _ = batch_tensors(ts, views[a:a + batch])
-            out.append(model(f, c).double().numpy())
-    return np.concatenate(out) if out else np.zeros((0, model.cfg.embed_dim))
+    return embed_positions(model, ts.positions[views], ts.rest[views], batch)
 
 
 def embedding_statistics(z: np.ndarray, identity: np.ndarray, character: np.ndarray) -> dict:
@@ -70,9 +63,8 @@ def embedding_statistics(z: np.ndarray, identity: np.ndarray, character: np.ndar
     }
 
 
-def _embed_positions(model: SemanticEncoderNet, P: np.ndarray, rest: np.ndarray, batch: int = 256) -> np.ndarray:
-    from learned.features import window_features
-
+def embed_positions(model: SemanticEncoderNet, P: np.ndarray, rest: np.ndarray, batch: int = 256) -> np.ndarray:
+    """Embeddings (n, D) of body-position windows (n, T, 22, 3) with their rests (n, 22, 3), without gradients."""
     model.eval()
     out = []
     with torch.no_grad():
@@ -88,7 +80,7 @@ def motion_checks(model: SemanticEncoderNet, ts: TrainingSet, split: str = "test
     source_init = ts.inits.index("source")
     src = views[ts.init[views] == source_init]
     source_of = {int(ts.identity[v]): int(v) for v in src}
-    z_src = _embed_positions(model, ts.positions[src], ts.rest[src])
+    z_src = embed_positions(model, ts.positions[src], ts.rest[src])
     row_of = {int(ts.identity[v]): k for k, v in enumerate(src)}
     key = {i: ts.identities[i].rsplit("#", 1) for i in source_of}
     rng = np.random.default_rng(seed)
@@ -100,20 +92,20 @@ def motion_checks(model: SemanticEncoderNet, ts: TrainingSet, split: str = "test
         if tv.size == 0:
             continue
         rows = np.array([row_of[int(ts.identity[v])] for v in tv])
-        z = _embed_positions(model, ts.positions[tv], ts.rest[tv])
+        z = embed_positions(model, ts.positions[tv], ts.rest[tv])
         out[init] = float(np.mean(np.sum(z * z_src[rows], axis=1)))
         if init != "copy":
             continue
         out["retrieval_top1"] = float(np.mean(np.argmax(z @ z_src.T, axis=1) == rows))
-        out["mirrored"] = float(np.mean(np.sum(_embed_positions(model, mirrored(ts.positions[tv]), mirrored(ts.rest[tv]))
+        out["mirrored"] = float(np.mean(np.sum(embed_positions(model, mirrored(ts.positions[tv]), mirrored(ts.rest[tv]))
                                                 * z_src[rows], axis=1)))
         frozen = np.stack([frozen_arm(ts.positions[v]) for v in tv])
-        out["frozen_arm"] = float(np.mean(np.sum(_embed_positions(model, frozen, ts.rest[tv]) * z_src[rows], axis=1)))
+        out["frozen_arm"] = float(np.mean(np.sum(embed_positions(model, frozen, ts.rest[tv]) * z_src[rows], axis=1)))
         moved = [(shifted(ts, int(v)), v, r) for v, r in zip(tv, rows)]
         moved = [(P, v, r) for P, v, r in moved if P is not None]
         if moved:
             P, vs, rs = (np.stack(a) for a in zip(*moved))
-            out["shifted"] = float(np.mean(np.sum(_embed_positions(model, P, ts.rest[vs]) * z_src[rs], axis=1)))
+            out["shifted"] = float(np.mean(np.sum(embed_positions(model, P, ts.rest[vs]) * z_src[rs], axis=1)))
         clips = np.array([key[int(ts.identity[v])][0] for v in tv])
         other = np.array([rng.choice(np.flatnonzero(clips != c)) if np.any(clips != c) else -1 for c in clips])
         if np.all(other >= 0):
