@@ -90,6 +90,7 @@ class PenResult:
     rest_pen_strict: float
     rest_pen_limb: float
     penetrating: np.ndarray | None = field(default=None, repr=False)  # (T, V) bool if requested
+    penetrating_strict: np.ndarray | None = field(default=None, repr=False)  # (T, V) bool: strict Pen's hits
     lowest: np.ndarray | None = field(default=None, repr=False)  # (T,) m, height of the lowest posed vertex
     # (T, N) int if requested: per query point (``PenetrationMetric.query_ids`` order) the nearest reference
     # vertex of a standard-Pen hit, -1 where the point does not penetrate.
@@ -174,8 +175,10 @@ class PenetrationMetric:
                 sum(int(s.strict_query.sum()) for s in self.groups.values()),
                 int(self._limb_query.sum()))
 
-    def _frame(self, verts: np.ndarray, normals: np.ndarray, hits: np.ndarray | None) -> tuple[int, int, int]:
-        """Penetrating counts (standard, strict, limb) of one posed frame (V, 3); fills ``hits`` (N,) if given.
+    def _frame(self, verts: np.ndarray, normals: np.ndarray, hits: np.ndarray | None,
+               strict_hits: np.ndarray | None = None) -> tuple[int, int, int]:
+        """Penetrating counts (standard, strict, limb) of one posed frame (V, 3); fills ``hits`` (N,) and
+        ``strict_hits`` (N,) bool if given.
 
         All groups' query points are searched together, one part at a time (nearest parts first);
         a part is searched only for the points it may serve and whose distance to its bounding
@@ -228,10 +231,13 @@ class PenetrationMetric:
         pen_s &= self._strict_query & ~self._borders[self.query_group_index, safe]
         if hits is not None:
             hits[:] = np.where(pen, near, -1)
+        if strict_hits is not None:
+            strict_hits[:] = pen_s
         return int(pen.sum()), int(pen_s.sum()), int(np.count_nonzero(pen & self._limb_query))
 
     def evaluate_world(self, positions: np.ndarray, world_rotations: np.ndarray, keep_flags: bool = False) -> PenResult:
-        """Pen of posed joints (T, J, 3) and (T, J, 4); ``keep_flags`` keeps the hits (``penetrating``, ``hit_reference``).
+        """Pen of posed joints (T, J, 3) and (T, J, 4); ``keep_flags`` keeps the hits (``penetrating``,
+        ``penetrating_strict``, ``hit_reference``).
 
         Frames are split between ``self.workers`` forked processes when there are enough of them.
         """
@@ -250,30 +256,36 @@ class PenetrationMetric:
         counts = np.concatenate([p[0] for p in parts])
         hits = np.concatenate([p[1] for p in parts]) if keep_flags else None
         lowest = np.concatenate([p[2] for p in parts])
+        strict_hits = np.concatenate([p[3] for p in parts]) if keep_flags else None
         per = counts[:, 0] / max(nq, 1)
         per_s = counts[:, 1] / max(nq_s, 1)
         per_l = counts[:, 2] / max(nq_l, 1)
         rest = self.rest_floor()
-        flags = None
+        flags = flags_strict = None
         if hits is not None:
             flags = np.zeros((T, self.character.num_vertices), bool)
             flags[:, self.query_ids] = hits >= 0
+            flags_strict = np.zeros_like(flags)
+            flags_strict[:, self.query_ids] = strict_hits
         return PenResult(float(per.mean()), float(per_s.mean()), float(per_l.mean()), per, per_s, per_l,
-                         rest[0], rest[1], rest[2], flags, lowest, hits)
+                         rest[0], rest[1], rest[2], flags, flags_strict, lowest, hits)
 
     def _count(self, positions: np.ndarray, world_rotations: np.ndarray, keep_flags: bool):
-        """Penetrating counts (T, 3) of posed frames, (T, N) hit references if asked, lowest vertex heights (T,)."""
+        """Penetrating counts (T, 3) of posed frames, lowest vertex heights (T,), and if asked (T, N) hit
+        references and strict hit flags."""
         T = positions.shape[0]
         counts = np.zeros((T, 3), np.int64)
         lowest = np.zeros(T)
         hits = np.full((T, self.query_ids.size), -1, np.int32) if keep_flags else None
+        strict = np.zeros((T, self.query_ids.size), bool) if keep_flags else None
         chunk = 16  # skin a few frames at a time: bounded memory for long clips
         for a in range(0, T, chunk):
             verts, normals = self.skinner.vertices_and_normals(positions[a:a + chunk], world_rotations[a:a + chunk])
             lowest[a:a + verts.shape[0]] = verts[..., 1].min(axis=1)
             for k in range(verts.shape[0]):
-                counts[a + k] = self._frame(verts[k], normals[k], None if hits is None else hits[a + k])
-        return counts, hits, lowest
+                counts[a + k] = self._frame(verts[k], normals[k], None if hits is None else hits[a + k],
+                                            None if strict is None else strict[a + k])
+        return counts, hits, lowest, strict
 
     def evaluate(self, motion: Motion, keep_flags: bool = False) -> PenResult:
         """Pen of ``motion`` on the character's skeleton."""

@@ -97,6 +97,15 @@ def run_eval(args: argparse.Namespace) -> int:
 
 def register(registry: Registry) -> None:
     """Entry point of the ``refm.plugins`` group."""
+    from evaluation.view.browser_setup import configure_setup_browser, run_setup_browser
+    from evaluation.view.command import configure_study, configure_view, run_study, run_view
+
     registry.commands["eval"] = ("print the metrics of a motion on a target character", configure_eval, run_eval)
+    registry.commands["view"] = ("write a browser page that plays a source and its results side by side",
+                                 configure_view, run_view)
+    registry.commands["study"] = ("write a blind-ranking page of results (or summarise its ratings)",
+                                  configure_study, run_study)
+    registry.commands["setup-browser"] = ("install Chromium and chromedriver for the viewer's browser tests",
+                                          configure_setup_browser, run_setup_browser)
     registry.report_hooks.append(report_metrics)
     registry.summaries.append(batch_summary)
