@@ -4,9 +4,12 @@ Runs ``refm batch``'s ``run_batch`` on shared clips at their own lengths
 onto preset characters, each configuration into a fresh folder (nothing
 resumed), with one window length for the direct refinement (``--window``,
 so each target's Functions are built once per worker) and metrics off.
-Per configuration it prints a JSON line: wall time, items, frames, the time
-per item and per 120 frames (wall time over the clip frames / 120), and the
-speed-up against the same method with one local worker. Then one run with
+Per configuration it prints a JSON line: wall time, items, frames, when the
+first item was done, the time per item and per 120 frames (wall time over
+the clip frames / 120), the steady-state time per 120 frames (from the
+moment every worker has done one item to the last item: the throughput
+once start-up is behind, what a long batch sees), and the speed-ups of both
+against the same method with one local worker. Then one run with
 ``--metrics all`` on copy (on ``--metric-clips`` of the clips) gives the
 metrics' own cost per item and per 120 frames. A readable table follows. Usage::
 
@@ -40,16 +43,22 @@ def measure(items, folder: Path, settings: BatchSettings, jobs: int, backend: st
     result = run_batch(items, folder, settings, jobs, backend, progress=False)
     ok = [r for r in result.rows if r["ok"]]
     frames = sum(r["frames"] for r in ok)
+    # Steady state: from the row after which every worker has done one item (start-up behind) to the last.
+    later = result.rows[jobs:]
+    steady_frames = sum(r.get("frames") or 0 for r in later)
+    steady_s = result.rows[-1]["done_s"] - result.rows[jobs - 1]["done_s"] if later else float("nan")
     return {"items": len(result.rows), "failed": len(result.failed), "frames": frames, "wall_s": result.wall_s,
+            "first_row_s": result.rows[0]["done_s"] if result.rows else None,
             "s_per_item": result.wall_s / max(len(result.rows), 1),
             "s_per_120_frames": result.wall_s / max(frames / PER_FRAMES, 1e-9),
+            "steady_s_per_120_frames": steady_s / max(steady_frames / PER_FRAMES, 1e-9),
             "metrics_s_per_item": sum(r.get("metrics_s") or 0.0 for r in ok) / max(len(ok), 1),
             "metrics_s_per_120_frames": sum(r.get("metrics_s") or 0.0 for r in ok) / max(frames / PER_FRAMES, 1e-9)}
 
 
 def _table(rows: list[dict]) -> str:
-    cols = ("method", "backend", "jobs", "metrics", "items", "frames", "wall_s", "s_per_item", "s_per_120_frames",
-            "speedup_vs_1", "metrics_s_per_120_frames")
+    cols = ("method", "backend", "jobs", "metrics", "items", "frames", "wall_s", "first_row_s", "s_per_item",
+            "s_per_120_frames", "speedup_vs_1", "steady_s_per_120_frames", "steady_speedup_vs_1", "metrics_s_per_120_frames")
     lines = ["| " + " | ".join(cols) + " |", "|---|---|---:|---|" + "---:|" * (len(cols) - 4)]
     for r in rows:
         lines.append("| " + " | ".join("" if r.get(c) is None else (f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]))
@@ -66,7 +75,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--jobs", default="1,2")
     ap.add_argument("--backends", default="local", help="local, ray or local,ray")
     ap.add_argument("--window", type=int, default=120, help="direct refinement window (frames)")
-    ap.add_argument("--metric-clips", type=int, default=2, help="clips of the --metrics all run (on copy)")
+    ap.add_argument("--metric-clips", type=int, default=2, help="clips of the --metrics all run (on copy; 0: none)")
     ap.add_argument("-o", "--output", help="work folder (default: a temporary one, removed at the end)")
     args = ap.parse_args(argv)
     data = shared_data(args.data)
@@ -85,15 +94,18 @@ def main(argv: list[str] | None = None) -> None:
                     row = {"method": method, "backend": backend, "jobs": jobs, "metrics": "none",
                            **measure(items, work / "run", settings, jobs, backend)}
                     if backend == "local" and jobs == 1:
-                        single = row["wall_s"]
-                    row["speedup_vs_1"] = None if single is None else single / row["wall_s"]
+                        single = row
+                    row["speedup_vs_1"] = None if single is None else single["wall_s"] / row["wall_s"]
+                    row["steady_speedup_vs_1"] = (None if single is None else
+                                                  single["steady_s_per_120_frames"] / row["steady_s_per_120_frames"])
                     rows.append(row)
                     print(json.dumps(row), flush=True)
-        items = expand_items(clips[:args.metric_clips], targets, ["copy"])
-        row = {"method": "copy", "backend": "local", "jobs": 1, "metrics": "all",
-               **measure(items, work / "run", BatchSettings(window=args.window, metrics="all"), 1, "local")}
-        rows.append(row)
-        print(json.dumps(row), flush=True)
+        if args.metric_clips > 0:
+            items = expand_items(clips[:args.metric_clips], targets, ["copy"])
+            row = {"method": "copy", "backend": "local", "jobs": 1, "metrics": "all",
+                   **measure(items, work / "run", BatchSettings(window=args.window, metrics="all"), 1, "local")}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
     finally:
         if not args.output:
             shutil.rmtree(work, ignore_errors=True)

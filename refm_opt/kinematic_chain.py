@@ -32,9 +32,19 @@ def chain_forward(
     rot = np.empty((T, J, 4))
     pos[:, 0] = root_translation
     rot[:, 0] = rotations[:, 0]
-    for j in range(1, J):
-        p = parents[j]
-        off = offsets[j] if joint_translations is None else joint_translations[:, j]
-        pos[:, j] = pos[:, p] + quat.rotate(rot[:, p], off)
-        rot[:, j] = quat.multiply(rot[:, p], rotations[:, j])
+    offsets = np.asarray(offsets, dtype=float)
+    for level in depth_levels(parents)[1:]:  # every joint of one depth at once: their parents are done
+        p = parents[level]
+        off = offsets[level] if joint_translations is None else joint_translations[:, level]
+        pos[:, level] = pos[:, p] + quat.rotate(rot[:, p], off)
+        rot[:, level] = quat.multiply(rot[:, p], rotations[:, level])
     return pos, rot
+
+
+def depth_levels(parents: np.ndarray) -> list[np.ndarray]:
+    """Joint indices grouped by depth (level 0: the root), for ``parents`` (J,) with parents first."""
+    parents = np.asarray(parents)
+    depth = np.zeros(parents.shape[0], np.int64)
+    for j in range(1, parents.shape[0]):
+        depth[j] = depth[parents[j]] + 1
+    return [np.flatnonzero(depth == d) for d in range(int(depth.max(initial=0)) + 1)]

@@ -2,8 +2,9 @@
 
 Each actor is one worker process with the local pool's per-worker caches
 (``worker``: targets, E_pen terms, Functions), one CPU and one math thread.
-Items go to the actors in turn, at most ``IN_FLIGHT`` per actor ahead of
-the results taken; rows come back in completion order.
+Each actor holds at most ``IN_FLIGHT`` items; the actor whose item is done
+gets the next one, so no item waits behind another actor's long one; rows
+come back in completion order.
 
 Without ``address`` the command starts a local Ray for its own use
 (``num_cpus`` as ``--jobs``, no dashboard, an object store capped at
@@ -60,15 +61,21 @@ def ray_rows(work: list[tuple[BatchItem, str]], folder: Path, settings: BatchSet
             return
         actor = ray.remote(num_cpus=1)(BatchActor)
         actors = [actor.remote() for _ in range(min(jobs, len(work)))]
-        queue, pending, turn = deque(work), {}, 0
-        while queue or pending:
-            while queue and len(pending) < IN_FLIGHT * len(actors):
-                item, h = queue.popleft()
-                ref = actors[turn % len(actors)].run.remote(item, str(folder), settings, h)
-                pending[ref] = item
-                turn += 1
+        queue, pending = deque(work), {}  # result ref -> the actor running it
+
+        def submit(k: int) -> None:
+            item, h = queue.popleft()
+            pending[actors[k].run.remote(item, str(folder), settings, h)] = k
+
+        for _ in range(IN_FLIGHT):
+            for k in range(len(actors)):
+                if queue:
+                    submit(k)
+        while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
-            pending.pop(ready[0])
+            k = pending.pop(ready[0])
+            if queue:
+                submit(k)  # the actor that finished gets the next item: none waits behind a long one
             yield ray.get(ready[0])
     finally:
         if started:

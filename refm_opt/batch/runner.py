@@ -12,7 +12,8 @@ changed. The rest run on a backend:
 - ``ray`` (``refm_opt.batch.ray_backend``): the same items as tasks on Ray
   actors with the same per-worker caches.
 
-Each result is a row (``worker.run_item``); rows are appended to
+Each result is a row (``worker.run_item``, with ``done_s``: seconds from the
+batch's start to the row's arrival); rows are appended to
 ``DIR/batch.jsonl`` as they come (the items of earlier runs stay there), a
 failed item's message goes to ``DIR/failures.csv``, and at the end
 ``summary.write_summary`` writes ``DIR/summary.csv`` and
@@ -26,7 +27,7 @@ import json
 import logging
 import time
 from collections import deque
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -76,14 +77,16 @@ def _local_rows(work: list[tuple[BatchItem, str]], folder: Path, settings: Batch
             yield run_item(item, folder, settings, h)
         return
     with ProcessPoolExecutor(jobs, mp_context=worker_context(), initializer=start_worker, initargs=(1,)) as pool:
-        pending: deque = deque()
+        pending: set = set()
         queue = deque(work)
         try:
             while queue or pending:
                 while queue and len(pending) < IN_FLIGHT * jobs:
                     item, h = queue.popleft()
-                    pending.append(pool.submit(run_item, item, folder, settings, h))
-                yield pending.popleft().result()
+                    pending.add(pool.submit(run_item, item, folder, settings, h))
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)  # no item waits behind a long one
+                for future in done:
+                    yield future.result()
         except BaseException:
             for future in pending:
                 future.cancel()
@@ -121,6 +124,7 @@ def run_batch(items: list[BatchItem], folder: str | Path, settings: BatchSetting
     try:
         with (folder / "batch.jsonl").open("a") as log_file:
             for row in results:
+                row["done_s"] = time.perf_counter() - t0  # when the row came, from the batch's start
                 rows.append(row)
                 log_file.write(json.dumps(row) + "\n")
                 log_file.flush()

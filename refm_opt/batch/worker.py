@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import sys
 import time
 import traceback
 from collections import OrderedDict
@@ -62,17 +63,18 @@ _TARGETS: "OrderedDict[Path, LoadedTarget]" = OrderedDict()
 
 
 def start_worker(threads: int = 1) -> None:
-    """Pool initialiser: math libraries on ``threads`` threads (before torch and BLAS start work)."""
+    """Pool initialiser: math libraries on ``threads`` threads (before torch and BLAS start work).
+
+    torch is not imported here (2 s of a worker's start, for items that may never use it): one already
+    imported (forked with the parent) is set now, a later import reads ``OMP_NUM_THREADS``.
+    """
     os.environ["OMP_NUM_THREADS"] = str(threads)
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(threads)
-    try:
-        import torch
-
+    torch = sys.modules.get("torch")
+    if torch is not None:
         torch.set_num_threads(threads)
-    except ImportError:  # torch comes with the semantic encoder; the core runs without it
-        pass
 
 
 def _target(path: Path) -> LoadedTarget:

@@ -74,3 +74,26 @@ def test_between_vectors_including_opposite(rng):
     q = quat.between_vectors(u, v)
     un, vn = u / np.linalg.norm(u, axis=1, keepdims=True), v / np.linalg.norm(v, axis=1, keepdims=True)
     np.testing.assert_allclose(quat.rotate(q, un), vn, atol=1e-9)
+
+
+def test_cross_matches_numpy_with_broadcasting(rng):
+    a, b = rng.normal(size=(7, 1, 3)), rng.normal(size=(5, 3))
+    np.testing.assert_allclose(quat.cross(a, b), np.cross(a, b), atol=1e-14)
+
+
+def test_forward_kinematics_by_depth_matches_joint_by_joint(rng):
+    from refm_opt.kinematic_chain import chain_forward, depth_levels
+
+    parents = np.array([-1, 0, 1, 0, 3, 2, 5, 4, 1, 8])  # two branches of different depths
+    assert [lvl.tolist() for lvl in depth_levels(parents)] == [[0], [1, 3], [2, 4, 8], [5, 7, 9], [6]]
+    T, J = 6, parents.size
+    offsets, rot = rng.normal(size=(J, 3)), quat.normalize(rng.normal(size=(T, J, 4)))
+    root, moved = rng.normal(size=(T, 3)), rng.normal(size=(T, J, 3))
+    for translations in (None, moved):
+        pos, wrot = chain_forward(parents, offsets, rot, root, translations)
+        for j in range(1, J):
+            p = parents[j]
+            off = offsets[j] if translations is None else translations[:, j]
+            np.testing.assert_allclose(pos[:, j], pos[:, p] + quat.rotate(wrot[:, p], off), atol=1e-12)
+            np.testing.assert_allclose(wrot[:, j], quat.multiply(wrot[:, p], rot[:, j]), atol=1e-12)
+        np.testing.assert_allclose(pos[:, 0], root)
