@@ -1,8 +1,9 @@
-"""Encoder checkpoints: ``NAME.safetensors`` (weights) beside ``NAME.json`` (config and provenance).
+"""Model checkpoints (the encoder, the refinement field): ``NAME.safetensors`` (weights) beside ``NAME.json`` (config and provenance).
 
-The JSON holds ``encoder`` (``EncoderConfig`` fields), ``training`` (what
-was trained on, including the training set's manifest hash) and any
-figures the trainer adds.
+The JSON holds the model's config under its key (``encoder``: the
+``EncoderConfig`` fields, ``field``: the ``FieldConfig`` fields),
+``training`` (what was trained on, including the training set's manifest
+hash) and any figures the trainer adds.
 """
 
 from __future__ import annotations
@@ -26,29 +27,30 @@ def _paths(path: str | Path) -> tuple[Path, Path]:
     return p.with_name(p.name + ".safetensors"), p.with_name(p.name + ".json")
 
 
-def save_encoder(path: str | Path, model: SemanticEncoderNet, meta: dict) -> Path:
-    """Write weights and JSON (each atomically); returns the weights path."""
+def save_model(path: str | Path, model: torch.nn.Module, meta: dict, key: str) -> Path:
+    """Write a model's weights and JSON (``meta`` plus its config under ``key``), each atomically; the weights path."""
     weights, info = _paths(path)
     weights.parent.mkdir(parents=True, exist_ok=True)
     tmp = weights.with_name(weights.name + ".tmp")
     save_file({k: v.detach().contiguous() for k, v in model.state_dict().items()}, str(tmp))
     os.replace(tmp, weights)
-    atomic_write_text(info, json.dumps({**meta, "encoder": model.cfg.to_dict()}, indent=2))
+    atomic_write_text(info, json.dumps({**meta, key: model.cfg.to_dict()}, indent=2))
     return weights
 
 
-def load_encoder(path: str | Path) -> tuple[SemanticEncoderNet, dict]:
-    """The frozen (eval mode, no grad) encoder and its JSON from ``path`` (with or without suffix)."""
+def load_model(path: str | Path, key: str, config_type, model_type) -> tuple[torch.nn.Module, dict]:
+    """The frozen (eval mode, no grad) model and its JSON from ``path`` (with or without suffix): the config
+    ``config_type(**json[key])`` and the weights of ``model_type(config)``."""
     weights, info = _paths(path)
     for p in (weights, info):
         if not p.is_file():
-            raise InputError("encoder checkpoint file missing", p)
+            raise InputError(f"{key} checkpoint file missing", p)
     try:
         meta = json.loads(info.read_text(encoding="utf-8"))
-        cfg = EncoderConfig(**meta["encoder"])
+        cfg = config_type(**meta[key])
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise InputError(f"bad encoder config: {exc}", info) from None
-    model = SemanticEncoderNet(cfg)
+        raise InputError(f"bad {key} config: {exc}", info) from None
+    model = model_type(cfg)
     try:
         model.load_state_dict(load_file(str(weights)))
     except (RuntimeError, OSError, ValueError) as exc:
@@ -57,6 +59,16 @@ def load_encoder(path: str | Path) -> tuple[SemanticEncoderNet, dict]:
     for p in model.parameters():
         p.requires_grad_(False)
     return model, meta
+
+
+def save_encoder(path: str | Path, model: SemanticEncoderNet, meta: dict) -> Path:
+    """Write the encoder's weights and JSON (each atomically); returns the weights path."""
+    return save_model(path, model, meta, "encoder")
+
+
+def load_encoder(path: str | Path) -> tuple[SemanticEncoderNet, dict]:
+    """The frozen (eval mode, no grad) encoder and its JSON from ``path`` (with or without suffix)."""
+    return load_model(path, "encoder", EncoderConfig, SemanticEncoderNet)
 
 
 def state_for_resume(model: SemanticEncoderNet, optimiser, scheduler, progress: dict) -> dict:

@@ -71,7 +71,10 @@ class _Attention(nn.Module):
         return self.out(y.transpose(1, 2).reshape(N, L, C))
 
 
-class _Block(nn.Module):
+class GraphTemporalBlock(nn.Module):
+    """Spatial attention over joints (with a graph bias), temporal attention over patches, an MLP; pre-norm
+    residuals on tokens (B, P, J, hidden). ``cfg`` gives ``hidden``, ``heads`` and ``mlp``."""
+
     def __init__(self, cfg: EncoderConfig):
         super().__init__()
         H = cfg.hidden
@@ -103,7 +106,7 @@ class SemanticEncoderNet(nn.Module):
         self.register_buffer("hops", torch.as_tensor(hops), persistent=False)
         self.hop_bias = nn.Embedding(cfg.max_hops + 1, cfg.heads)
         nn.init.zeros_(self.hop_bias.weight)
-        self.blocks = nn.ModuleList(_Block(cfg) for _ in range(cfg.layers))
+        self.blocks = nn.ModuleList(GraphTemporalBlock(cfg) for _ in range(cfg.layers))
         self.norm = nn.LayerNorm(H)
         self.head = nn.Sequential(nn.Linear(H, H), nn.GELU(), nn.Linear(H, cfg.embed_dim))
 

@@ -105,7 +105,11 @@ def default_semantic_model():
 
 def register(registry: Registry) -> None:
     """Entry point of the ``refm.plugins`` group."""
+    from learned.field.command import configure_train_field, run_train_field
+
     registry.commands["train-encoder"] = ("train the semantic encoder on the shared data", configure_train, run_train)
+    registry.commands["train-field"] = ("build the refinement field's samples and train it", configure_train_field,
+                                        run_train_field)
     from learned.shipped import shipped_encoder_path
 
     weights = shipped_encoder_path()

@@ -23,7 +23,7 @@ import hashlib
 import json
 import logging
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -157,6 +157,18 @@ def clip_views(clip_path: Path, characters: dict[str, LoadedTarget], config: Tra
             "characters": np.array(names), "inits": np.array(inits)}
 
 
+def clip_key(path: Path) -> str:
+    """A clip's name in the training set: ``<folder>/<file>``."""
+    return f"{path.parent.name}/{path.name}"
+
+
+def clip_splits(clips: list[Path], config: TrainingSetConfig = TrainingSetConfig()) -> dict[Path, str]:
+    """Each clip's split (``SPLITS``) under a by-clip split of ``config``: the encoder's split of the same clips
+    (when every clip gives it a window), so its held-out clips stay held out for what is trained on it."""
+    keys = [(clip_key(p), 0) for p in clips]
+    return {p: SPLITS[s] for p, s in zip(clips, _split_identities(keys, replace(config, split="clip")))}
+
+
 def _split_identities(keys: list[tuple[str, int]], config: TrainingSetConfig) -> np.ndarray:
     """Split index (n,) per identity (clip, window): by clip or by window, seeded."""
     rng = np.random.default_rng(config.seed)
@@ -215,7 +227,7 @@ def build_training_set(clips: list[Path], characters: dict[str, LoadedTarget], c
     digest = _digest(manifest)
     per_clip, todo = {}, []
     for p in clips:
-        key = f"{p.parent.name}/{p.name}"
+        key = clip_key(p)
         file = cache / "clips" / f"{p.parent.name}__{p.stem}_{_digest({**manifest, 'clips': manifest['clips'][key]})[:12]}.npz"
         per_clip[key] = file
         if not file.is_file():

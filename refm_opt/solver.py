@@ -152,16 +152,10 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
         context = StepContext(step, rot, grad, problem.initial, problem.skeleton, problem.mapping,
                               problem.editable_mask, problem.sem_target)
         d = quasi_newton_direction(provider, context, pairs, weight) if pairs else provider(context)
-        d = quat.tangent_project(d, rot)
-        d[:, ~problem.editable_mask] = 0.0
-        if problem.freedom is not None:
-            d *= problem.freedom[:, :, None]
-        norms = np.sqrt(np.sum(d[:, problem.editable_mask] ** 2, axis=-1))
-        scale = float(norms.max() if config.normalise == "max" else np.sqrt(np.mean(norms**2)))
-        if scale < 1e-12:
+        d, scale = step_direction(problem, rot, d, config.normalise)
+        if d is None:
             reason = "zero_direction"
             break
-        d /= scale
         t_search = time.perf_counter()
         trial = _candidates(problem, rot, d)
         if config.line_search == "grid":
@@ -195,6 +189,23 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
               accepted, energies[0], energies[-1], reason, n_evals, time.perf_counter() - t0)
     return SolveResult(motion, energies, term_hist, accepted, reason,
                        {"total": time.perf_counter() - t0, "energy_evaluations": n_evals, "line_search": line_search})
+
+
+def step_direction(problem: EnergyProblem, rot: np.ndarray, d: np.ndarray,
+                   normalise: str) -> tuple[np.ndarray | None, float]:
+    """The direction a step searches along from a provider's (T, J, 4) ``d`` at rotations ``rot``: projected on
+    each quaternion's tangent space, zero off the editable joints, times the problem's ``freedom``, then
+    normalised (``normalise``: ``rms`` or ``max`` over the editable joints); and the scale divided out. None
+    (and the scale) when it is zero."""
+    d = quat.tangent_project(d, rot)
+    d[:, ~problem.editable_mask] = 0.0
+    if problem.freedom is not None:
+        d *= problem.freedom[:, :, None]
+    norms = np.sqrt(np.sum(d[:, problem.editable_mask] ** 2, axis=-1))
+    scale = float(norms.max() if normalise == "max" else np.sqrt(np.mean(norms**2)))
+    if scale < 1e-12:
+        return None, scale
+    return d / scale, scale
 
 
 def step_weight(problem: EnergyProblem) -> np.ndarray:

@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from counting_problem import CountingProblem
+
 from refm_opt import quaternion as quat
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.skeleton import Motion
@@ -71,18 +73,6 @@ def test_custom_direction_provider_runs_through_the_same_loop(noisy):
     assert res.energy_history[-1] <= res.energy_history[0]
 
 
-class _CountingProblem(EnergyProblem):
-    """An EnergyProblem that counts its evaluations with and without the gradient."""
-
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self.counts = {True: 0, False: 0}
-
-    def evaluate(self, rotations, need_gradient=True):
-        self.counts[need_gradient] += 1
-        return super().evaluate(rotations, need_gradient)
-
-
 def test_a_provider_that_needs_no_gradient_makes_the_loop_evaluate_none(noisy):
     rig, motion = noisy
     smooth = motion.rotations.copy()
@@ -94,11 +84,11 @@ def test_a_provider_that_needs_no_gradient_makes_the_loop_evaluate_none(noisy):
             assert ctx.gradient is None
             return smooth[:1] - ctx.rotations
 
-    free = _CountingProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
+    free = CountingProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
     res = solve(free, TowardsRest(), SolverConfig(steps=3))
     assert free.counts[True] == 0 and free.counts[False] == res.timings_s["energy_evaluations"] >= 4
     assert res.energy_history[-1] <= res.energy_history[0]
-    with_gradient = _CountingProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
+    with_gradient = CountingProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
     solve(with_gradient, gradient_direction, SolverConfig(steps=3))
     assert with_gradient.counts[True] >= 1 and with_gradient.counts[False] >= 3
 

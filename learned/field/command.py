@@ -1,0 +1,140 @@
+"""``refm train-field``: build the field's samples and train it (registered by ``learned.plugin``).
+
+Pairs: every training clip of the shared data (the encoder's clip split: ``training_set.clip_splits``)
+x the 12 training characters with meshes (the 8 MPFB2 presets and 4 random mixes,
+``character_pool.character_pool``) x both initialisations; held out: the encoder's test clips x the
+characters the encoder never saw (the Quaternius ones, ``presets=False``). One window per pair
+(``samples.SampleConfig``). ``--quick`` uses the embedded demo clip and character (a few windows, a
+tiny field): the command's path end to end in well under a minute. The samples are cached
+(``--cache``, default ``OUTPUT/samples``) and training resumes from ``OUTPUT/resume.pt``;
+``--install`` copies the trained field beside the packaged encoder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+
+from refm_opt.io.loaders import LoadedTarget, load_target
+
+QUICK_FIELD = dict(blocks=1, hidden=32, heads=2, mlp=64)
+
+
+def configure_train_field(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-o", "--output", required=True, help="output folder (field, resume state, summary)")
+    p.add_argument("--data", help="shared data folder (default: $REFM_DATA or ../shared/data)")
+    p.add_argument("--cache", help="sample cache folder (default: OUTPUT/samples)")
+    p.add_argument("--target", default="gradient", choices=("gradient", "raw"),
+                   help="the direction imitated: the direct solver's own (default) or the raw projected gradient")
+    p.add_argument("--config", default="small", choices=("small", "report"), help="the field's size")
+    p.add_argument("--epochs", type=int, help="override the number of epochs")
+    p.add_argument("--jobs", type=int, default=2, help="processes building the samples")
+    p.add_argument("--quick", action="store_true", help="tiny run on the embedded demo data (tests)")
+    p.add_argument("--no-resume", action="store_true", help="start afresh even if OUTPUT/resume.pt exists")
+    p.add_argument("--install", action="store_true", help="copy the trained field beside the packaged encoder")
+
+
+def _pairs(args: argparse.Namespace):
+    """(train pairs, held-out pairs, characters by path)."""
+    from learned.field.samples import SamplePair
+
+    if args.quick:
+        from refm_opt.cli import demo_files
+
+        clip, character = (str(p) for p in demo_files())
+        chars = {character: load_target(character)}
+        pairs = [SamplePair(clip, character, init, seed) for init in ("copy", "ik") for seed in range(3)]
+        return pairs[1:3] + pairs[4:], [pairs[0], pairs[3]], chars
+    from learned.character_pool import character_pool
+    from learned.training_set import clip_splits
+    from refm_opt.data_paths import shared_clips, shared_data
+
+    data = shared_data(args.data)
+    splits = clip_splits(shared_clips(data))
+    train_chars = _by_path(character_pool(data, 4, 0, shipped=False))
+    heldout_chars = _by_path(character_pool(data, 0, presets=False))
+
+    def make(split: str, chars: dict) -> list:
+        return [SamplePair(str(clip), name, init, seed=k)
+                for k, (clip, name, init) in enumerate((c, n, i) for c in sorted(splits) if splits[c] == split
+                                                       for n in chars for i in ("copy", "ik"))]
+
+    return make("train", train_chars), make("test", heldout_chars), {**train_chars, **heldout_chars}
+
+
+def _by_path(targets: dict[str, LoadedTarget]) -> dict[str, LoadedTarget]:
+    return {str(t.path): t for t in targets.values()}
+
+
+_POOL: dict = {}
+
+
+def _build_part(part: list) -> list:
+    """Worker side: one target's pairs (the characters come with the fork)."""
+    from learned.field.samples import build_samples
+
+    return build_samples(part, _POOL["chars"], _POOL["cache"], _POOL["config"], encoder=_POOL["encoder"], progress=False)
+
+
+def build_all(pairs: list, chars: dict, cache: Path, config, encoder: str | None, jobs: int) -> list[Path]:
+    """The sample files of ``pairs``, built by ``jobs`` forked processes (pairs grouped by target)."""
+    from learned.field.samples import build_samples, check_manifest, manifest_for
+    from refm_opt.progress import progress_bar
+    from refm_opt.refine_direct import DirectConfig
+
+    if jobs <= 1 or len(pairs) < 8:
+        return build_samples(pairs, chars, cache, config, encoder=encoder)
+    check_manifest(cache, manifest_for(config, DirectConfig(), encoder))
+    by_target: dict[str, list] = {}
+    for pair in pairs:
+        by_target.setdefault(pair.target, []).append(pair)
+    parts = [group[a:a + 16] for group in by_target.values() for a in range(0, len(group), 16)]
+    _POOL.update(chars=chars, cache=cache, config=config, encoder=encoder)
+    files = []
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as pool:
+        bar = progress_bar(total=len(pairs), desc="field samples", unit="pair")
+        for part, done in zip(parts, pool.map(_build_part, parts)):
+            files.extend(done)
+            bar.update(len(part))
+        bar.close()
+    return files
+
+
+def run_train_field(args: argparse.Namespace) -> int:
+    from learned.field.model import CONFIGS, FieldConfig
+    from learned.field.samples import SampleConfig
+    from learned.field.train import FieldTrainConfig, load_samples, train_field
+    from learned.shipped import shipped_encoder_path
+    from refm_opt.io.atomic import atomic_write_text
+    from refm_opt.plugins import registry
+
+    out = Path(args.output)
+    train_pairs, heldout_pairs, chars = _pairs(args)
+    sample_config = SampleConfig(target=args.target, window_frames=32 if args.quick else 64)
+    field_config = FieldConfig(**QUICK_FIELD) if args.quick else CONFIGS[args.config]
+    train_config = FieldTrainConfig(epochs=3, batch=4) if args.quick else FieldTrainConfig()
+    if args.epochs is not None:
+        train_config = replace(train_config, epochs=args.epochs)
+    encoder = registry().versions.get("semantic_encoder")
+    cache = Path(args.cache) if args.cache else out / "samples"
+    train_files = build_all(train_pairs, chars, cache, sample_config, encoder, args.jobs)
+    heldout_files = build_all(heldout_pairs, chars, cache, sample_config, encoder, args.jobs)
+    train, heldout = load_samples(train_files), load_samples(heldout_files) if heldout_files else None
+    print(f"samples: {len(train)} training states of {len(train_files)} pairs, "
+          f"{0 if heldout is None else len(heldout)} held-out states of {len(heldout_files)} pairs")
+    meta = {"samples": {"manifest": json.loads((cache / "manifest.json").read_text()),
+                        "train_pairs": len(train_files), "heldout_pairs": len(heldout_files)}}
+    summary, _ = train_field(train, heldout, out, field_config, train_config, meta, resume=not args.no_resume)
+    print(json.dumps({"train": summary["train"], "heldout": summary["heldout"], "seconds": summary["seconds"]}))
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    if args.install:
+        dest = shipped_encoder_path().with_name("field")
+        for suffix in (".safetensors", ".json"):
+            shutil.copyfile(out / f"field{suffix}", dest.with_name(dest.name + suffix))
+        print(f"installed as {dest}")
+    return 0

@@ -1,0 +1,171 @@
+"""The field's training samples: states along a short descent of the reference energy, with the direction
+the direct solver steps along at each.
+
+One sample set per (source clip, target character, initialisation): the clip is retargeted at
+``SampleConfig.fps`` (copy or IK, no refinement), one window of ``window_frames`` frames is drawn
+(seeded), and the window's energy is built exactly as ``--refine direct`` builds it
+(``refine_direct.direct_problem``: E_pen, E_sem, contact hold, the default ``DirectConfig``). From
+``m_0 = Pi(m_init)`` the descent takes ``states`` steps ``m_{i+1} = Pi(m_i + eta u_i)`` (the report's
+eta = 0.05), where the target ``u_i`` is
+
+- ``gradient`` (default): the direct solver's own direction, its provider (the time-smoothed negative
+  gradient) made into a step direction by ``solver.step_direction`` (tangent, mask, contact hold,
+  normalised as the solver normalises): the field imitates the baseline it is compared with;
+- ``raw``: the report's ``Norm(P[-grad E])``, the unsmoothed projected gradient through the same steps.
+
+Each state stores float16 tokens (``inputs.step_tokens``, (W, 22, 14)), the body joints' rotations
+and target directions ((W, 22, 4) each, float32) and the step index; per set the editable body joints
+(22,), the target condition (22, 7) and the source embedding (the mean of E_sem's window targets).
+Sets are ``.npz`` files under the cache folder with a ``manifest.json`` that pins what they imitate
+(the encoder digest, the energy and solver settings, the sample settings); a cache whose manifest
+differs is refused, one that matches is resumed (sets already on disk are kept).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from refm_opt.energy.pen_terms import pen_term_for
+from refm_opt.errors import InputError
+from refm_opt.io.atomic import atomic_write_bytes, atomic_write_text
+from refm_opt.io.loaders import LoadedTarget, load_clip
+from refm_opt.pipeline import RetargetOptions, retarget
+from refm_opt.progress import progress_bar
+from refm_opt.refine_direct import DirectConfig, direct_problem, direction_provider, semantic_model, solve_freedom
+from refm_opt.solver import StepContext, step_direction
+
+from learned.field.inputs import target_descriptor, step_tokens
+
+TARGETS = ("gradient", "raw")
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    """How samples are made (module notes)."""
+
+    states: int = 4  # S
+    eta: float = 0.05  # the descent's step between states
+    window_frames: int = 64  # frames of the drawn window
+    fps: float = 60.0  # the retargeting's rate (the direct solver's solve rate)
+    target: str = "gradient"
+
+    def __post_init__(self) -> None:
+        if self.target not in TARGETS:
+            raise InputError(f"unknown field target {self.target!r}; known: {', '.join(TARGETS)}")
+
+
+@dataclass(frozen=True)
+class SamplePair:
+    """One (source clip, target character, initialisation) of the set, and the seed of its window."""
+
+    source: str
+    target: str
+    init: str
+    seed: int
+
+    @property
+    def name(self) -> str:
+        """The set's file stem: a digest of the pair."""
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def manifest_for(config: SampleConfig, direct: DirectConfig, encoder: str | None) -> dict:
+    """What a cache of samples pins: the sample settings, the energy and solver they imitate, the encoder."""
+    return {"sample": asdict(config), "direct": json.loads(json.dumps(asdict(direct), default=str)),
+            "encoder": encoder}
+
+
+def _target_direction(problem, rot, grad, provider, step: int, config: SampleConfig, normalise: str):
+    context = StepContext(step, rot, grad, problem.initial, problem.skeleton, problem.mapping,
+                          problem.editable_mask, problem.sem_target)
+    raw = provider(context) if config.target == "gradient" else -grad
+    return step_direction(problem, rot, raw, normalise)[0]
+
+
+def pair_samples(pair: SamplePair, target: LoadedTarget, config: SampleConfig,
+                 direct: DirectConfig = DirectConfig()) -> dict[str, np.ndarray] | None:
+    """The sample set of ``pair`` (module notes), or None when the window's first direction is zero."""
+    clip = load_clip(pair.source)
+    result = retarget(clip, target, RetargetOptions(init=pair.init, fps=config.fps))
+    rig_pair, motion = result.pair, result.motion
+    T, W = motion.num_frames, min(config.window_frames, result.motion.num_frames)
+    start = int(np.random.default_rng(pair.seed).integers(0, T - W + 1))
+    window = motion.frames(start, start + W)
+    term = pen_term_for(target.character, rig_pair.target.mapping, direct.pen) if direct.energy.pen > 0 else None
+    sem, _ = semantic_model(rig_pair, motion, direct.energy)
+    source = None if sem is None else rig_pair.source.motion.frames(start, start + W)
+    freedom, _ = solve_freedom(rig_pair, motion, direct, motion.fps, T)
+    problem = direct_problem(rig_pair, window, direct, term, sem, source,
+                             None if freedom is None else freedom.window(start, start + W))
+    provider = direction_provider(window, direct)
+    descriptor = target_descriptor(target.character, rig_pair.target.mapping)
+    joints = descriptor.joints
+    rot = problem.project(problem.rot0)
+    tokens, rotations, targets = [], [], []
+    for step in range(config.states):
+        _, _, grad = problem.evaluate(rot)
+        d = _target_direction(problem, rot, grad, provider, step, config, direct.solver.normalise)
+        if d is None:
+            break
+        tokens.append(step_tokens(descriptor, problem.skeleton, rot, problem.rot0, window.root_translation, window.fps,
+                                  problem.editable_mask).numpy().astype(np.float16))
+        rotations.append(rot[:, joints].astype(np.float32))
+        targets.append(d[:, joints].astype(np.float32))
+        rot = problem.project(rot + config.eta * d)
+    if not tokens:
+        return None
+    embedding = (np.zeros(128) if problem.sem_target is None else np.asarray(problem.sem_target).mean(axis=1))
+    return {"tokens": np.stack(tokens), "rotations": np.stack(rotations), "targets": np.stack(targets),
+            "steps": np.arange(len(tokens)), "editable": descriptor.direct & problem.editable_mask[joints],
+            "condition": descriptor.condition.numpy(), "embedding": embedding.astype(np.float32)}
+
+
+def check_manifest(cache: Path, manifest: dict) -> None:
+    """Write ``manifest`` into a new cache, or check that the cache's is the same.
+
+    Raises
+    ------
+    InputError when the cache was made for other settings, energy or encoder.
+    """
+    path = cache / "manifest.json"
+    if path.is_file():
+        known = json.loads(path.read_text())
+        if known != manifest:
+            differ = sorted(k for k in manifest if known.get(k) != manifest[k])
+            raise InputError(f"the cache was made with other {', '.join(differ)}: use another folder", path)
+        return
+    cache.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(manifest, indent=2))
+
+
+def build_samples(pairs: list[SamplePair], targets: dict[str, LoadedTarget], cache: Path, config: SampleConfig,
+                  direct: DirectConfig = DirectConfig(), encoder: str | None = None, progress: bool = True) -> list[Path]:
+    """The sample sets of ``pairs`` under ``cache`` (made where missing: resumable); their files, in order.
+
+    ``targets``: loaded characters by the pairs' target paths (loaded once, their E_pen terms and Functions
+    cached on them).
+    """
+    check_manifest(cache, manifest_for(config, direct, encoder))
+    files = []
+    bar = progress_bar(total=len(pairs), desc="field samples", unit="pair", disable=not progress)
+    try:
+        for pair in pairs:
+            path = cache / f"{pair.name}.npz"
+            if not path.is_file():
+                arrays = pair_samples(pair, targets[pair.target], config, replace(direct, jobs=1))
+                if arrays is not None:
+                    buffer = io.BytesIO()
+                    np.savez(buffer, **arrays)
+                    atomic_write_bytes(path, buffer.getvalue())
+            if path.is_file():
+                files.append(path)
+            bar.update()
+    finally:
+        bar.close()
+    return files
