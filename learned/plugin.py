@@ -96,6 +96,13 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def refine_learned(pair, initial, options):
+    """``--refine learned`` (``learned.field.refine``; imported when used)."""
+    from learned.field.refine import refine_learned as refine
+
+    return refine(pair, initial, options)
+
+
 def default_semantic_model():
     """The packaged encoder (loaded once)."""
     from learned.semantic import shipped_semantic_model
@@ -110,6 +117,7 @@ def register(registry: Registry) -> None:
     registry.commands["train-encoder"] = ("train the semantic encoder on the shared data", configure_train, run_train)
     registry.commands["train-field"] = ("build the refinement field's samples and train it", configure_train_field,
                                         run_train_field)
+    registry.refiners["learned"] = refine_learned
     from learned.shipped import shipped_encoder_path
 
     weights = shipped_encoder_path()

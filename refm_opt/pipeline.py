@@ -40,7 +40,8 @@ OUTPUT_SUFFIXES = (".bvh", ".glb", ".fbx")
 # (pair, canonical source motion, options) -> motion on the target skeleton
 INITIALISERS: StageRegistry[Callable[[RigPair, Motion, "RetargetOptions"], Motion]] = StageRegistry("--init")
 # (pair, initial target motion, options) -> (refined motion, report dict)
-REFINERS: StageRegistry[Callable[[RigPair, Motion, "RetargetOptions"], tuple[Motion, dict]]] = StageRegistry("--refine")
+REFINERS: StageRegistry[Callable[[RigPair, Motion, "RetargetOptions"], tuple[Motion, dict]]] = StageRegistry(
+    "--refine", lambda: registry().refiners)
 
 
 @dataclass

@@ -51,7 +51,8 @@ class Registry:
     """Commands (name -> (help, configure parser, run)), report hooks (context -> dict to merge),
     ``semantic_model``, a factory of the default semantic encoder (None: E_sem and Sem_sim are off),
     ``versions`` (model name -> version, e.g. a digest of the encoder's weights: batch config hashes cover
-    them) and ``summaries`` (batch result rows -> markdown sections, e.g. means with intervals)."""
+    them), ``summaries`` (batch result rows -> markdown sections, e.g. means with intervals) and ``refiners``
+    (refinements beside refm_opt's own, ``--refine NAME``: the learned field's)."""
 
     commands: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = (
         field(default_factory=dict))
@@ -59,6 +60,7 @@ class Registry:
     semantic_model: Callable[[], SemanticModel] | None = None
     versions: dict[str, str] = field(default_factory=dict)
     summaries: list[Callable[[list[dict]], str]] = field(default_factory=list)
+    refiners: dict[str, Callable] = field(default_factory=dict)  # --refine NAME -> (pair, initial, options) -> (motion, report)
 
 
 @lru_cache(maxsize=1)

@@ -6,13 +6,17 @@ import argparse
 import json
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_write_all, atomic_write_text
 from refm_opt.progress import progress_bar
 
 from evaluation.view.page import page_html, script_json
-from evaluation.view.panels import PanelBuilder
-from evaluation.view.results import ResultGroup, find_groups
+
+if TYPE_CHECKING:  # the commands import the readers when they run: plugin loading stays light
+    from evaluation.view.panels import PanelBuilder
+    from evaluation.view.results import ResultGroup
 
 INPUTS_HELP = ("result files (.glb/.fbx holding the character, or .bvh with --target), or one refm batch output "
                "folder")
@@ -25,7 +29,7 @@ def _add_inputs(p: argparse.ArgumentParser, nargs: str) -> None:
     p.add_argument("--target", type=Path, help="the character of BVH results (default: the one their report names)")
 
 
-def _checked_output(output: Path | None, groups: list[ResultGroup], extra: list[Path] = ()) -> Path:
+def _checked_output(output: Path | None, groups: list["ResultGroup"], extra: list[Path] = ()) -> Path:
     """``output`` if it is an .html path that overwrites no input."""
     if output is None:
         raise InputError("give the page to write with -o FILE.html")
@@ -48,6 +52,9 @@ def configure_view(p: argparse.ArgumentParser) -> None:
 
 
 def run_view(args: argparse.Namespace) -> int:
+    from evaluation.view.panels import PanelBuilder
+    from evaluation.view.results import find_groups
+
     groups = find_groups(args.inputs, args.source, args.target)
     builder = PanelBuilder()
     if args.serve:
@@ -63,7 +70,8 @@ def run_view(args: argparse.Namespace) -> int:
     return 0
 
 
-def view_server(groups: list[ResultGroup], title: str, builder: PanelBuilder, host: str = "127.0.0.1", port: int = 0):
+def view_server(groups: list["ResultGroup"], title: str, builder: "PanelBuilder", host: str = "127.0.0.1",
+                port: int = 0):
     """The ``--serve`` http server of ``groups`` (not started): the page lists them, each built when first fetched."""
     from evaluation.view.serve import GroupCache, make_server
 
@@ -75,7 +83,7 @@ def view_server(groups: list[ResultGroup], title: str, builder: PanelBuilder, ho
     return make_server(page, GroupCache(len(groups), build), host, port)
 
 
-def _serve(args: argparse.Namespace, groups: list[ResultGroup], builder: PanelBuilder) -> int:
+def _serve(args: argparse.Namespace, groups: list["ResultGroup"], builder: "PanelBuilder") -> int:
     server = view_server(groups, args.title, builder, args.host, args.port)
     host, port = server.server_address[:2]
     print(f"serving {len(groups)} group(s) at http://{host}:{port}/ (Ctrl-C stops)", flush=True)
@@ -102,6 +110,8 @@ def configure_study(p: argparse.ArgumentParser) -> None:
 def run_study(args: argparse.Namespace) -> int:
     if args.summarise:
         return _summarise(args)
+    from evaluation.view.panels import PanelBuilder
+    from evaluation.view.results import find_groups
     from evaluation.view.study import study_data, study_plan
 
     if not args.inputs:

@@ -7,7 +7,7 @@ characters the encoder never saw (the Quaternius ones, ``presets=False``). One w
 (``samples.SampleConfig``). ``--quick`` uses the embedded demo clip and character (a few windows, a
 tiny field): the command's path end to end in well under a minute. The samples are cached
 (``--cache``, default ``OUTPUT/samples``) and training resumes from ``OUTPUT/resume.pt``;
-``--install`` copies the trained field beside the packaged encoder.
+``--install`` copies the trained field over the packaged one (``learned.shipped.shipped_field_path``).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def configure_train_field(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=2, help="processes building the samples")
     p.add_argument("--quick", action="store_true", help="tiny run on the embedded demo data (tests)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if OUTPUT/resume.pt exists")
-    p.add_argument("--install", action="store_true", help="copy the trained field beside the packaged encoder")
+    p.add_argument("--install", action="store_true", help="copy the trained field over the packaged one")
 
 
 def _pairs(args: argparse.Namespace):
@@ -109,7 +109,7 @@ def run_train_field(args: argparse.Namespace) -> int:
     from learned.field.model import CONFIGS, FieldConfig
     from learned.field.samples import SampleConfig
     from learned.field.train import FieldTrainConfig, load_samples, train_field
-    from learned.shipped import shipped_encoder_path
+    from learned.shipped import shipped_field_path
     from refm_opt.io.atomic import atomic_write_text
     from refm_opt.plugins import registry
 
@@ -133,7 +133,7 @@ def run_train_field(args: argparse.Namespace) -> int:
     print(json.dumps({"train": summary["train"], "heldout": summary["heldout"], "seconds": summary["seconds"]}))
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     if args.install:
-        dest = shipped_encoder_path().with_name("field")
+        dest = shipped_field_path()
         for suffix in (".safetensors", ".json"):
             shutil.copyfile(out / f"field{suffix}", dest.with_name(dest.name + suffix))
         print(f"installed as {dest}")
