@@ -1,30 +1,17 @@
 """--refine learned: the direct refinement's loop with a field as the provider, and the checks that refuse
 a field trained for another encoder or other energy weights, or none installed."""
 
-import json
-from dataclasses import asdict, replace
+from dataclasses import replace
 
 import numpy as np
 import pytest
-import torch
 
-from learned.checkpoint import save_model
-from learned.field.model import FieldConfig, RefinementField
-from learned.field.refine import load_field, refine_learned
+from field_files import save_tiny_field as _field
+from learned.field.refine import refine_learned
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.errors import InputError
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.plugins import registry
-
-TINY = FieldConfig(blocks=1, hidden=16, heads=2, mlp=32)
-
-
-def _field(path, encoder, energy=EnergyConfig()):
-    torch.manual_seed(0)
-    manifest = {"encoder": encoder, "direct": {"energy": json.loads(json.dumps(asdict(energy)))}}
-    save_model(path, RefinementField(TINY), {"samples": {"manifest": manifest}}, "field")
-    load_field.cache_clear()
-    return path
 
 
 @pytest.fixture(scope="module")
