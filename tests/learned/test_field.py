@@ -76,3 +76,17 @@ def test_a_learned_solve_never_raises_the_energy_and_evaluates_no_gradient(rig_a
     editable = list(editable_joints(rig.skeleton, rig.mapping))
     fixed = np.setdiff1d(np.arange(rig.skeleton.num_joints), editable)
     np.testing.assert_array_equal(result.motion.rotations[:, fixed], motion.rotations[:, fixed])
+
+
+def test_one_forward_for_many_clips_gives_each_clip_its_own_directions(rig_and_motion, field):
+    from learned.field.provider import batch_directions
+
+    rig, motion = rig_and_motion
+    descriptor = target_descriptor(rig.character, rig.mapping)
+    editable = np.zeros(rig.skeleton.num_joints, bool)
+    editable[list(editable_joints(rig.skeleton, rig.mapping))] = True
+    contexts = [StepContext(k, quat.normalize(motion.rotations + 0.02 * k), None, motion, rig.skeleton, rig.mapping,
+                            editable, None) for k in range(3)]
+    together = batch_directions(field, [(descriptor, c) for c in contexts])
+    for c, d in zip(contexts, together):
+        np.testing.assert_allclose(d, FieldDirection(field, descriptor)(c), atol=1e-6)
