@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 
 import torch
@@ -69,6 +70,13 @@ def save_encoder(path: str | Path, model: SemanticEncoderNet, meta: dict) -> Pat
 def load_encoder(path: str | Path) -> tuple[SemanticEncoderNet, dict]:
     """The frozen (eval mode, no grad) encoder and its JSON from ``path`` (with or without suffix)."""
     return load_model(path, "encoder", EncoderConfig, SemanticEncoderNet)
+
+
+def install_checkpoint(source: str | Path, dest: str | Path) -> None:
+    """Copy the checkpoint ``source`` (weights and JSON, path without suffix) over ``dest`` (the packaged one)."""
+    for src, dst in zip(_paths(source), _paths(dest)):
+        shutil.copyfile(src, dst)
+    print(f"installed as {dest}")
 
 
 def state_for_resume(model: SemanticEncoderNet, optimiser, scheduler, progress: dict) -> dict:

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import shutil
 from pathlib import Path
 
 from refm_opt.plugins import Registry
@@ -55,7 +54,7 @@ def run_train(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from learned.character_pool import training_bodies
-    from learned.checkpoint import load_encoder
+    from learned.checkpoint import install_checkpoint, load_encoder
     from learned.shipped import shipped_encoder_path
     from learned.encoder import EncoderConfig
     from learned.heldout import heldout_statistics, statistics_table
@@ -89,10 +88,7 @@ def run_train(args: argparse.Namespace) -> int:
     atomic_write_text(out / "heldout.json", json.dumps(result, indent=2))
     atomic_write_text(out / "encoder.json", json.dumps({**meta, "heldout": stats}, indent=2))
     if args.install:
-        dest = shipped_encoder_path()
-        for suffix in (".safetensors", ".json"):
-            shutil.copyfile(out / f"encoder{suffix}", dest.with_name(dest.name + suffix))
-        print(f"installed as {dest}")
+        install_checkpoint(out / "encoder", shipped_encoder_path())
     return 0
 
 

@@ -50,7 +50,7 @@ def page_html(kind: str, title: str, data: dict) -> str:
         "version": _version(),
         "title": html.escape(title),
         "css": _asset("page.css"),
-        "body": _asset(body),
+        "body": _asset(body).replace("@@controls@@", _asset("controls.html").rstrip("\n")),
         "data": script_json({"title": title, **data}),
         "three": _script(BUNDLE.read_text(encoding="utf-8"), BUNDLE.name),
         "player": _script(_asset("player.js"), "player.js"),

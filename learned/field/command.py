@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
-import shutil
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
@@ -109,6 +108,7 @@ def run_train_field(args: argparse.Namespace) -> int:
     from learned.field.model import CONFIGS, FieldConfig
     from learned.field.samples import SampleConfig
     from learned.field.train import FieldTrainConfig, load_samples, train_field
+    from learned.checkpoint import install_checkpoint
     from learned.shipped import shipped_field_path
     from refm_opt.io.atomic import atomic_write_text
     from refm_opt.plugins import registry
@@ -133,8 +133,5 @@ def run_train_field(args: argparse.Namespace) -> int:
     print(json.dumps({"train": summary["train"], "heldout": summary["heldout"], "seconds": summary["seconds"]}))
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     if args.install:
-        dest = shipped_field_path()
-        for suffix in (".safetensors", ".json"):
-            shutil.copyfile(out / f"field{suffix}", dest.with_name(dest.name + suffix))
-        print(f"installed as {dest}")
+        install_checkpoint(out / "field", shipped_field_path())
     return 0
