@@ -31,11 +31,11 @@ from learned.field.inputs import CONDITION_FEATURES, TOKEN_FEATURES
 class FieldConfig:
     """Architecture of the field."""
 
-    blocks: int = 4
-    hidden: int = 128
+    blocks: int = 3
+    hidden: int = 64
     heads: int = 4
-    mlp: int = 256
-    patch_frames: int = 4
+    mlp: int = 128
+    patch_frames: int = 8
     max_hops: int = 8
     steps: int = 4  # S, the trained step indices
     embed_dim: int = 128  # the source embedding's size (the encoder's)
@@ -44,8 +44,8 @@ class FieldConfig:
         return asdict(self)
 
 
-SMALL = FieldConfig()
-REPORT = FieldConfig(blocks=6, hidden=320, heads=4, mlp=768)
+SMALL = FieldConfig()  # sized for training on 2 CPU cores within the hour (see the README's figures)
+REPORT = FieldConfig(blocks=6, hidden=320, heads=4, mlp=768, patch_frames=4)
 CONFIGS = {"small": SMALL, "report": REPORT}
 
 
