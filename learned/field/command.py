@@ -5,7 +5,9 @@ x the 12 training characters with meshes (the 8 MPFB2 presets and 4 random mixes
 ``character_pool.character_pool``) x both initialisations; held out: the encoder's test clips x the
 characters the encoder never saw (the Quaternius ones, ``presets=False``). One window per pair
 (``samples.SampleConfig``). ``--quick`` uses the embedded demo clip and character (a few windows, a
-tiny field): the command's path end to end in well under a minute. The samples are cached
+tiny field): the command's path end to end in well under a minute. Under ``torchrun`` (e.g.
+``torchrun --nproc-per-node 2 -m refm_opt.cli train-field -o DIR``) the processes join one group: rank 0
+builds the samples, every rank trains on its share of the batches (``train``). The samples are cached
 (``--cache``, default ``OUTPUT/samples``) and training resumes from ``OUTPUT/resume.pt``;
 ``--install`` copies the trained field over the packaged one (``learned.shipped.shipped_field_path``).
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
@@ -104,6 +107,26 @@ def build_all(pairs: list, chars: dict, cache: Path, config, encoder: str | None
     return files
 
 
+def _distributed() -> bool:
+    import torch.distributed as dist
+
+    return dist.is_available() and dist.is_initialized()
+
+
+def _join_torchrun() -> int:
+    """Under ``torchrun`` (``WORLD_SIZE`` > 1): join the process group (NCCL on GPUs, else gloo); this rank."""
+    if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
+        return 0
+    import torch
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+        if torch.cuda.is_available():
+            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+    return dist.get_rank()
+
+
 def run_train_field(args: argparse.Namespace) -> int:
     from learned.field.model import CONFIGS, FieldConfig
     from learned.field.samples import SampleConfig
@@ -122,14 +145,26 @@ def run_train_field(args: argparse.Namespace) -> int:
         train_config = replace(train_config, epochs=args.epochs)
     encoder = registry().versions.get("semantic_encoder")
     cache = Path(args.cache) if args.cache else out / "samples"
+    rank = _join_torchrun()
+    if rank != 0:  # rank 0 builds the samples; the others read them once they are there
+        import torch.distributed as dist
+
+        dist.barrier()
     train_files = build_all(train_pairs, chars, cache, sample_config, encoder, args.jobs)
     heldout_files = build_all(heldout_pairs, chars, cache, sample_config, encoder, args.jobs)
+    if rank == 0 and _distributed():
+        import torch.distributed as dist
+
+        dist.barrier()
     train, heldout = load_samples(train_files), load_samples(heldout_files) if heldout_files else None
-    print(f"samples: {len(train)} training states of {len(train_files)} pairs, "
-          f"{0 if heldout is None else len(heldout)} held-out states of {len(heldout_files)} pairs")
+    if rank == 0:
+        print(f"samples: {len(train)} training states of {len(train_files)} pairs, "
+              f"{0 if heldout is None else len(heldout)} held-out states of {len(heldout_files)} pairs")
     meta = {"samples": {"manifest": json.loads((cache / "manifest.json").read_text()),
                         "train_pairs": len(train_files), "heldout_pairs": len(heldout_files)}}
     summary, _ = train_field(train, heldout, out, field_config, train_config, meta, resume=not args.no_resume)
+    if rank != 0:
+        return 0
     print(json.dumps({"train": summary["train"], "heldout": summary["heldout"], "seconds": summary["seconds"]}))
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
     if args.install:
