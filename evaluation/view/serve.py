@@ -43,7 +43,10 @@ def make_server(page: str, groups: GroupCache, host: str = "127.0.0.1", port: in
             self.send_header("Content-Type", kind)
             self.send_header("Content-Length", str(len(content)))
             self.end_headers()
-            self.wfile.write(content)
+            try:
+                self.wfile.write(content)
+            except (BrokenPipeError, ConnectionResetError):  # the browser went away (a reload, a closed tab)
+                pass
 
         def do_GET(self):  # noqa: N802 - http.server's name
             path = self.path.split("?", 1)[0]

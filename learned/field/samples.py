@@ -26,7 +26,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +40,8 @@ from refm_opt.progress import progress_bar
 from refm_opt.refine_direct import DirectConfig, direct_problem, direction_provider, semantic_model, solve_freedom
 from refm_opt.solver import StepContext, step_direction
 
-from learned.field.inputs import target_descriptor, step_tokens
+from learned.field.inputs import step_tokens, target_descriptor
+from learned.field.model import FieldConfig
 
 TARGETS = ("gradient", "raw")
 
@@ -120,7 +121,8 @@ def pair_samples(pair: SamplePair, target: LoadedTarget, config: SampleConfig,
         rot = problem.project(rot + config.eta * d)
     if not tokens:
         return None
-    embedding = (np.zeros(128) if problem.sem_target is None else np.asarray(problem.sem_target).mean(axis=1))
+    embedding = (np.zeros(FieldConfig().embed_dim) if problem.sem_target is None
+                 else np.asarray(problem.sem_target).mean(axis=1))
     return {"tokens": np.stack(tokens), "rotations": np.stack(rotations), "targets": np.stack(targets),
             "steps": np.arange(len(tokens)), "editable": descriptor.direct & problem.editable_mask[joints],
             "condition": descriptor.condition.numpy(), "embedding": embedding.astype(np.float32)}
@@ -158,7 +160,7 @@ def build_samples(pairs: list[SamplePair], targets: dict[str, LoadedTarget], cac
         for pair in pairs:
             path = cache / f"{pair.name}.npz"
             if not path.is_file():
-                arrays = pair_samples(pair, targets[pair.target], config, replace(direct, jobs=1))
+                arrays = pair_samples(pair, targets[pair.target], config, direct)
                 if arrays is not None:
                     buffer = io.BytesIO()
                     np.savez(buffer, **arrays)
