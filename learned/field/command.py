@@ -35,6 +35,7 @@ def configure_train_field(p: argparse.ArgumentParser) -> None:
                    help="the direction imitated: the direct solver's own (default) or the raw projected gradient")
     p.add_argument("--config", default="small", choices=("small", "report"), help="the field's size")
     p.add_argument("--epochs", type=int, help="override the number of epochs")
+    p.add_argument("--windows", type=int, default=1, help="windows drawn per (clip, character, init)")
     p.add_argument("--jobs", type=int, default=2, help="processes building the samples")
     p.add_argument("--quick", action="store_true", help="tiny run on the embedded demo data (tests)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if OUTPUT/resume.pt exists")
@@ -138,7 +139,7 @@ def run_train_field(args: argparse.Namespace) -> int:
 
     out = Path(args.output)
     train_pairs, heldout_pairs, chars = _pairs(args)
-    sample_config = SampleConfig(target=args.target, window_frames=32 if args.quick else 64)
+    sample_config = SampleConfig(target=args.target, window_frames=32 if args.quick else 64, windows=args.windows)
     field_config = FieldConfig(**QUICK_FIELD) if args.quick else CONFIGS[args.config]
     train_config = FieldTrainConfig(epochs=3, batch=4) if args.quick else FieldTrainConfig()
     if args.epochs is not None:

@@ -2,8 +2,8 @@
 the direct solver steps along at each.
 
 One sample set per (source clip, target character, initialisation): the clip is retargeted at
-``SampleConfig.fps`` (copy or IK, no refinement), one window of ``window_frames`` frames is drawn
-(seeded), and the window's energy is built exactly as ``--refine direct`` builds it
+``SampleConfig.fps`` (copy or IK, no refinement), ``windows`` windows of ``window_frames`` frames are
+drawn (seeded), and each window's energy is built exactly as ``--refine direct`` builds it
 (``refine_direct.direct_problem``: E_pen, E_sem, contact hold, the default ``DirectConfig``). From
 ``m_0 = Pi(m_init)`` the descent takes ``states`` steps ``m_{i+1} = Pi(m_i + eta u_i)`` (the report's
 eta = 0.05), where the target ``u_i`` is
@@ -14,8 +14,8 @@ eta = 0.05), where the target ``u_i`` is
 - ``raw``: the report's ``Norm(P[-grad E])``, the unsmoothed projected gradient through the same steps.
 
 Each state stores float16 tokens (``inputs.step_tokens``, (W, 22, 14)), the body joints' rotations
-and target directions ((W, 22, 4) each, float32) and the step index; per set the editable body joints
-(22,), the target condition (22, 7) and the source embedding (the mean of E_sem's window targets).
+and target directions ((W, 22, 4) each, float32), the step index and the source embedding (the mean
+of its window's E_sem targets); per set the editable body joints (22,) and the target condition (22, 7).
 Sets are ``.npz`` files under the cache folder with a ``manifest.json`` that pins what they imitate
 (the encoder digest, the energy and solver settings, the sample settings); a cache whose manifest
 differs is refused, one that matches is resumed (sets already on disk are kept).
@@ -52,7 +52,8 @@ class SampleConfig:
 
     states: int = 4  # S
     eta: float = 0.05  # the descent's step between states
-    window_frames: int = 64  # frames of the drawn window
+    window_frames: int = 64  # frames of a drawn window
+    windows: int = 1  # windows drawn per pair (fewer where the clip is short)
     fps: float = 60.0  # the retargeting's rate (the direct solver's solve rate)
     target: str = "gradient"
 
@@ -91,41 +92,46 @@ def _target_direction(problem, rot, grad, provider, step: int, config: SampleCon
 
 def pair_samples(pair: SamplePair, target: LoadedTarget, config: SampleConfig,
                  direct: DirectConfig = DirectConfig()) -> dict[str, np.ndarray] | None:
-    """The sample set of ``pair`` (module notes), or None when the window's first direction is zero."""
+    """The sample set of ``pair`` (module notes), or None when no window has a non-zero first direction."""
     clip = load_clip(pair.source)
     result = retarget(clip, target, RetargetOptions(init=pair.init, fps=config.fps))
     rig_pair, motion = result.pair, result.motion
     T, W = motion.num_frames, min(config.window_frames, result.motion.num_frames)
-    start = int(np.random.default_rng(pair.seed).integers(0, T - W + 1))
-    window = motion.frames(start, start + W)
+    rng = np.random.default_rng(pair.seed)
+    starts = sorted(int(a) for a in rng.choice(T - W + 1, size=min(config.windows, T - W + 1), replace=False))
     term = pen_term_for(target.character, rig_pair.target.mapping, direct.pen) if direct.energy.pen > 0 else None
     sem, _ = semantic_model(rig_pair, motion, direct.energy)
-    source = None if sem is None else rig_pair.source.motion.frames(start, start + W)
     freedom, _ = solve_freedom(rig_pair, motion, direct, motion.fps, T)
-    problem = direct_problem(rig_pair, window, direct, term, sem, source,
-                             None if freedom is None else freedom.window(start, start + W))
-    provider = direction_provider(window, direct)
     descriptor = target_descriptor(target.character, rig_pair.target.mapping)
     joints = descriptor.joints
-    rot = problem.project(problem.rot0)
-    tokens, rotations, targets = [], [], []
-    for step in range(config.states):
-        _, _, grad = problem.evaluate(rot)
-        d = _target_direction(problem, rot, grad, provider, step, config, direct.solver.normalise)
-        if d is None:
-            break
-        tokens.append(step_tokens(descriptor, problem.skeleton, rot, problem.rot0, window.root_translation, window.fps,
-                                  problem.editable_mask).numpy().astype(np.float16))
-        rotations.append(rot[:, joints].astype(np.float32))
-        targets.append(d[:, joints].astype(np.float32))
-        rot = problem.project(rot + config.eta * d)
-    if not tokens:
+    states: dict[str, list] = {"tokens": [], "rotations": [], "targets": [], "steps": [], "embedding": []}
+    editable = None
+    for start in starts:
+        window = motion.frames(start, start + W)
+        source = None if sem is None else rig_pair.source.motion.frames(start, start + W)
+        problem = direct_problem(rig_pair, window, direct, term, sem, source,
+                                 None if freedom is None else freedom.window(start, start + W))
+        provider = direction_provider(window, direct)
+        embedding = (np.zeros(FieldConfig().embed_dim) if problem.sem_target is None
+                     else np.asarray(problem.sem_target).mean(axis=1))
+        editable = descriptor.direct & problem.editable_mask[joints]
+        rot = problem.project(problem.rot0)
+        for step in range(config.states):
+            _, _, grad = problem.evaluate(rot)
+            d = _target_direction(problem, rot, grad, provider, step, config, direct.solver.normalise)
+            if d is None:
+                break
+            states["tokens"].append(step_tokens(descriptor, problem.skeleton, rot, problem.rot0, window.root_translation,
+                                                window.fps, problem.editable_mask).numpy().astype(np.float16))
+            states["rotations"].append(rot[:, joints].astype(np.float32))
+            states["targets"].append(d[:, joints].astype(np.float32))
+            states["steps"].append(step)
+            states["embedding"].append(embedding.astype(np.float32))
+            rot = problem.project(rot + config.eta * d)
+    if not states["tokens"]:
         return None
-    embedding = (np.zeros(FieldConfig().embed_dim) if problem.sem_target is None
-                 else np.asarray(problem.sem_target).mean(axis=1))
-    return {"tokens": np.stack(tokens), "rotations": np.stack(rotations), "targets": np.stack(targets),
-            "steps": np.arange(len(tokens)), "editable": descriptor.direct & problem.editable_mask[joints],
-            "condition": descriptor.condition.numpy(), "embedding": embedding.astype(np.float32)}
+    return {**{k: np.stack(v) for k, v in states.items()}, "editable": editable,
+            "condition": descriptor.condition.numpy()}
 
 
 def check_manifest(cache: Path, manifest: dict) -> None:

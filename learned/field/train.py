@@ -80,7 +80,8 @@ def load_samples(files: list[Path]) -> SampleArrays:
     frames = np.concatenate([np.arange(W)[None].repeat(s["steps"].size, 0) < s["tokens"].shape[1] for s in sets])
     return SampleArrays(stack("tokens", True).float(), stack("rotations", True), stack("targets", True),
                         torch.as_tensor(frames), stack("editable", False), stack("condition", False),
-                        stack("embedding", False), torch.as_tensor(np.concatenate([s["steps"] for s in sets])))
+                        torch.as_tensor(np.concatenate([s["embedding"] for s in sets])),
+                        torch.as_tensor(np.concatenate([s["steps"] for s in sets])))
 
 
 def tangent(pred: torch.Tensor, rotations: torch.Tensor) -> torch.Tensor:
