@@ -71,6 +71,17 @@ class _Attention(nn.Module):
         return self.out(y.transpose(1, 2).reshape(N, L, C))
 
 
+def patch_tokens(frames: torch.Tensor, patch: int) -> torch.Tensor:
+    """Frame tokens (B, T, J, F) as patch tokens (B, ceil(T / patch), J, patch * F); the last patch is padded
+    by repeating the last frame."""
+    B, T, J, Fd = frames.shape
+    pad = (-T) % patch
+    if pad:
+        frames = torch.cat([frames, frames[:, -1:].expand(B, pad, J, Fd)], dim=1)
+    N = frames.shape[1] // patch
+    return frames.reshape(B, N, patch, J, Fd).permute(0, 1, 3, 2, 4).reshape(B, N, J, patch * Fd)
+
+
 class GraphTemporalBlock(nn.Module):
     """Spatial attention over joints (with a graph bias), temporal attention over patches, an MLP; pre-norm
     residuals on tokens (B, P, J, hidden). ``cfg`` gives ``hidden``, ``heads`` and ``mlp``."""
@@ -119,13 +130,8 @@ class SemanticEncoderNet(nn.Module):
         return torch.cat([torch.sin(ang), torch.cos(ang)], dim=-1)
 
     def forward(self, features: torch.Tensor, condition: torch.Tensor) -> torch.Tensor:
-        B, T, J, Fd = features.shape
-        Pf = self.cfg.patch_frames
-        pad = (-T) % Pf
-        if pad:
-            features = torch.cat([features, features[:, -1:].expand(B, pad, J, Fd)], dim=1)
-        P = features.shape[1] // Pf
-        x = features.reshape(B, P, Pf, J, Fd).permute(0, 1, 3, 2, 4).reshape(B, P, J, Pf * Fd)
+        x = patch_tokens(features, self.cfg.patch_frames)
+        P = x.shape[1]
         x = self.inp(x) + self.cond(condition)[:, None] + self.joint + self._time_positions(P, x.dtype)[None, :, None]
         bias = self.hop_bias(self.hops).permute(2, 0, 1).to(x.dtype)  # (heads, J, J)
         for block in self.blocks:

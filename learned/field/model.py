@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from learned.encoder import GraphTemporalBlock, hop_distances
+from learned.encoder import GraphTemporalBlock, hop_distances, patch_tokens
 from learned.features import BODY_PARENTS
 from learned.field.inputs import CONDITION_FEATURES, TOKEN_FEATURES
 
@@ -79,13 +79,10 @@ class RefinementField(nn.Module):
 
     def forward(self, tokens: torch.Tensor, condition: torch.Tensor, embedding: torch.Tensor,
                 step: torch.Tensor) -> torch.Tensor:
-        B, T, J, Fd = tokens.shape
+        B, T, J, _ = tokens.shape
         P = self.cfg.patch_frames
-        pad = (-T) % P
-        if pad:
-            tokens = torch.cat([tokens, tokens[:, -1:].expand(B, pad, J, Fd)], dim=1)
-        N = tokens.shape[1] // P
-        x = tokens.reshape(B, N, P, J, Fd).permute(0, 1, 3, 2, 4).reshape(B, N, J, P * Fd)
+        x = patch_tokens(tokens, P)
+        N = x.shape[1]
         step = torch.clamp(step, max=self.cfg.steps - 1)
         glob = self.source(embedding) + self.step(step)  # (B, H)
         x = (self.inp(x) + self.cond(condition)[:, None] + glob[:, None, None] + self.joint
