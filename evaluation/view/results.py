@@ -5,7 +5,8 @@ character (what ``refm retarget`` and ``refm batch`` write), or a BVH motion
 with the character given by ``--target``. Its report, when one lies beside
 it (``<stem>.json``, as ``refm batch`` and ``refm retarget --report`` write),
 names the source clip and the target; ``--source`` and ``--target`` fill in
-or override what the report does not say.
+or override what the report does not say. A source the report names that is
+no longer there is left out (with a warning): the results still play.
 
 A batch folder's reports are grouped by (source, target): one group per pair,
 its results in the batch's method order. A group shows the source skeleton
@@ -15,11 +16,14 @@ beside its results.
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from refm_opt.errors import InputError
 from refm_opt.io.loaders import MOTION_SUFFIXES
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -82,6 +86,21 @@ def _path_in_report(report: dict, key: str, report_dir: Path) -> Path | None:
     return beside if beside.exists() else p
 
 
+def _source_named(report: dict, report_dir: Path) -> Path | None:
+    """The source clip a report names, or None (with a warning) when that file is not there any more."""
+    source = _path_in_report(report, "source", report_dir)
+    if source is not None and not source.is_file():
+        log.warning("%s: the source clip %s the report names is missing; shown without it", report_dir, source)
+        return None
+    return source
+
+
+def _checked_source(source: Path | None) -> Path | None:
+    if source is not None and not source.is_file():
+        raise InputError("no such source clip (--source)", source)
+    return source
+
+
 def result_file(path: Path, target: Path | None = None) -> ResultFile:
     """A result file with its report and label; ``target`` overrides the report's target."""
     if not path.is_file():
@@ -100,8 +119,7 @@ def result_file(path: Path, target: Path | None = None) -> ResultFile:
 def groups_from_files(paths: list[Path], source: Path | None, target: Path | None) -> list[ResultGroup]:
     """One group of the given results; the source is ``source`` or the one the first report names."""
     results = [result_file(p, target) for p in paths]
-    if source is None:
-        source = _path_in_report(results[0].report, "source", results[0].path.parent)
+    source = _checked_source(source) or _source_named(results[0].report, results[0].path.parent)
     named = target or _path_in_report(results[0].report, "target", results[0].path.parent)
     return [ResultGroup(source, tuple(_unique_labels(results)), named)]
 
@@ -137,8 +155,9 @@ def groups_from_batch(folder: Path, source: Path | None = None) -> list[ResultGr
     if not grouped:
         raise InputError("no refm batch item reports (*.json with an 'output') in this folder", folder)
     groups = []
+    source = _checked_source(source)
     for (src, tgt), results in grouped.items():
-        src_path = source or _path_in_report({"source": src}, "source", folder)
+        src_path = source or _source_named({"source": src}, folder)
         tgt_path = _path_in_report({"target": tgt}, "target", folder)
         groups.append(ResultGroup(src_path, tuple(_unique_labels(results)), tgt_path))
     return groups

@@ -254,3 +254,22 @@ def test_study_page_ranks_one_item_in_chromium(study, tmp_path):
     (item,) = key["items"].values()
     best = {r["method"] for r in rows if r["mean_rank"] == 1.0}
     assert best == {item["options"]["B"]["method"]}
+
+
+def test_a_missing_source_is_left_out_and_a_wrong_one_refused(batch_folder, tmp_path, capsys):
+    from evaluation.view.results import find_groups
+
+    moved = tmp_path / "moved"
+    __import__("shutil").copytree(batch_folder, moved)
+    for report in moved.rglob("*.json"):
+        data = json.loads(report.read_text())
+        if "batch" in data:
+            data["source"] = str(tmp_path / "gone.bvh")
+            data["output"] = str(tmp_path / "nowhere" / Path(data["output"]).name)  # the folder was moved
+            report.write_text(json.dumps(data))
+    (group,) = find_groups([moved])
+    assert group.source is None and all(r.path.is_file() for r in group.results)
+    assert main(["view", str(moved), "-o", str(tmp_path / "v.html")]) == 0
+    assert [p["kind"] for p in page_data(tmp_path / "v.html")["groups"][0]["panels"]] == ["mesh", "mesh"]
+    assert main(["view", str(moved), "-o", str(tmp_path / "w.html"), "--source", str(tmp_path / "none.bvh")]) == 2
+    assert "no such source clip" in capsys.readouterr().err
