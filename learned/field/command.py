@@ -3,8 +3,8 @@
 Pairs: every training clip of the shared data (the encoder's clip split: ``training_set.clip_splits``)
 x the 12 training characters with meshes (the 8 MPFB2 presets and 4 random mixes,
 ``character_pool.character_pool``) x both initialisations; held out: the encoder's test clips x the
-characters the encoder never saw (the Quaternius ones, ``presets=False``). One window per pair
-(``samples.SampleConfig``). ``--quick`` uses the embedded demo clip and character (a few windows, a
+characters the encoder never saw (the Quaternius ones, ``presets=False``). ``--windows`` windows per
+pair (``samples.SampleConfig``). ``--quick`` uses the embedded demo clip and character (a few windows, a
 tiny field): the command's path end to end in well under a minute. Under ``torchrun`` (e.g.
 ``torchrun --nproc-per-node 2 -m refm_opt.cli train-field -o DIR``) the processes join one group: rank 0
 builds the samples, every rank trains on its share of the batches (``train``). The samples are cached

@@ -60,6 +60,9 @@ class SampleConfig:
     def __post_init__(self) -> None:
         if self.target not in TARGETS:
             raise InputError(f"unknown field target {self.target!r}; known: {', '.join(TARGETS)}")
+        if self.windows < 1 or self.states < 1 or self.window_frames < 2:
+            raise InputError(f"samples need windows >= 1, states >= 1 and window_frames >= 2, got {self.windows}, "
+                             f"{self.states} and {self.window_frames}")
 
 
 @dataclass(frozen=True)
