@@ -66,14 +66,13 @@ def final_energy(report: dict) -> tuple[float, dict]:
 def run_method(method: str, steps: int, pair, initial, field: str | None) -> tuple[float, object, dict]:
     """(solve seconds, motion, report) of one refinement of ``initial``."""
     options = RetargetOptions(init="ik", refine=method, config=RetargetConfig().with_overrides(steps=steps))
-    refine = REFINERS[method]
     t0 = time.perf_counter()
     if method == "learned" and field is not None:
         from learned.field.refine import refine_learned
 
         motion, report = refine_learned(pair, initial, options, Path(field))
     else:
-        motion, report = refine(pair, initial, options)
+        motion, report = REFINERS[method](pair, initial, options)
     return time.perf_counter() - t0, motion, report
 
 

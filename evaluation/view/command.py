@@ -29,17 +29,21 @@ def _add_inputs(p: argparse.ArgumentParser, nargs: str) -> None:
     p.add_argument("--target", type=Path, help="the character of BVH results (default: the one their report names)")
 
 
-def _checked_output(output: Path | None, groups: list["ResultGroup"], extra: list[Path] = ()) -> Path:
+def _not_an_input(path: Path, groups: list["ResultGroup"]) -> Path:
+    """``path`` if writing it overwrites none of the groups' files (results, sources, characters)."""
+    inputs = [p for g in groups for p in (g.source, g.target, *(f for r in g.results for f in (r.path, r.target)))]
+    if path.exists() and any(p is not None and p.exists() and path.resolve() == p.resolve() for p in inputs):
+        raise InputError("the output would overwrite an input file", path)
+    return path
+
+
+def _checked_output(output: Path | None, groups: list["ResultGroup"]) -> Path:
     """``output`` if it is an .html path that overwrites no input."""
     if output is None:
         raise InputError("give the page to write with -o FILE.html")
     if output.suffix.lower() != ".html":
         raise InputError("the page must end in .html", output)
-    inputs = [r.path for g in groups for r in g.results] + [g.source for g in groups if g.source is not None]
-    for p in [*inputs, *extra]:
-        if p.exists() and output.exists() and output.resolve() == p.resolve():
-            raise InputError("the page would overwrite an input file", output)
-    return output
+    return _not_an_input(output, groups)
 
 
 def configure_view(p: argparse.ArgumentParser) -> None:
@@ -120,10 +124,9 @@ def run_study(args: argparse.Namespace) -> int:
         raise InputError(f"--items must be at least 1, not {args.items}")
     groups = find_groups(args.inputs, args.source, args.target)
     output = _checked_output(args.output, groups)
-    key_path = args.key or output.with_name(output.stem + ".key.json")
+    key_path = _not_an_input(args.key or output.with_name(output.stem + ".key.json"), groups)
     if key_path.resolve() == output.resolve():
         raise InputError("the key and the page are the same file", key_path)
-    _checked_output(output, groups, [key_path])
     plan, key = study_plan(groups, args.items, args.seed)
     data = study_data(plan, key, PanelBuilder())
     page = page_html("study", args.title, data)

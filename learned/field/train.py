@@ -66,7 +66,10 @@ class SampleArrays:
 
 def load_samples(files: list[Path]) -> SampleArrays:
     """The states of the sample set files, stacked (module notes of ``samples``)."""
-    sets = [np.load(f) for f in files]
+    sets = []
+    for f in files:  # each file read once and closed
+        with np.load(f) as npz:
+            sets.append({k: npz[k] for k in npz.files})
     W = max(s["tokens"].shape[1] for s in sets)
 
     def pad(a: np.ndarray) -> np.ndarray:  # (S, w, ...) -> (S, W, ...), repeating the last frame

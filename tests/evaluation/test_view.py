@@ -100,6 +100,7 @@ def test_view_of_files_and_bad_inputs(batch_folder, tmp_path, capsys):
         (["view", files[0], "-o", str(tmp_path / "x.txt")], "must end in .html"),
         (["view", str(tmp_path), "-o", str(tmp_path / "x.html")], "no refm batch item reports"),
         (["view", files[0]], "-o FILE.html"),
+        (["study", *files, "-o", str(tmp_path / "x.html"), "--key", files[0]], "would overwrite an input file"),
     ]:
         assert main(argv) == 2
         assert message in capsys.readouterr().err
