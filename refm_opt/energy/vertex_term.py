@@ -22,9 +22,9 @@ import time
 
 import casadi as ca
 import numpy as np
-from scipy.spatial import cKDTree
 
 from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, ROOT_RADIUS, body_regions
+from refm_opt.energy.nearest import FramePoints
 from refm_opt.energy.joint_transforms import JointTransformMap, apply_columns, joint_transforms_symbolic, point_gradient
 from refm_opt.energy.pen_protocol import InlineEvaluation
 from refm_opt.kinematics import forward_kinematics
@@ -88,13 +88,7 @@ class VertexPenetrationTerm(InlineEvaluation):
         """Nearest reference vertex id (T, N) of every query sample, posed by (T, J, 4) rotations and (T, 3) root."""
         pos, rot = forward_kinematics(self.character.skeleton, rotations, root)
         verts = self._sample_skinner.vertices(pos, rot)
-        out = np.empty((rotations.shape[0], self.query.size), np.int64)
-        for g, (ref, rs) in enumerate(zip(self.references, self._ref_slots)):
-            qs = np.flatnonzero(self.query_group == g)
-            for t in range(rotations.shape[0]):
-                _, i = cKDTree(verts[t, rs]).query(verts[t, self._query_slot[qs]])
-                out[t, qs] = ref[i]
-        return out
+        return self.all_ids[self._nearest_slots(verts, remember=False)]
 
     def value_numpy(self, rotations: np.ndarray, root: np.ndarray, pairs: np.ndarray | None = None) -> float:
         """NumPy twin: E_pen of (T, J, 4) rotations, (T, 3) root, with ``pairs`` (T, N) (default: refreshed)."""
@@ -109,25 +103,24 @@ class VertexPenetrationTerm(InlineEvaluation):
         depth = np.einsum("tqd,tqd->tq", r - q, n)
         return float(np.mean(np.maximum(depth, 0.0)) / self.height)
 
-    def _nearest_slots(self, posed: np.ndarray) -> np.ndarray:
-        """(T, N) sample slot of each query's nearest reference, for posed samples (T, S, 3): a KD-tree per frame and group.
+    def _nearest_slots(self, posed: np.ndarray, remember: bool = True) -> np.ndarray:
+        """(T, N) sample slot of each query's nearest reference, for posed samples (T, S, 3), per query group.
 
-        The last few results are kept by input: the solver evaluates the gradient at the line-search
-        candidate it accepted, whose correspondences were just found.
+        The last few results are kept by input (``remember``): the solver evaluates the gradient at the
+        line-search candidate it accepted, whose correspondences were just found.
         """
         key = posed.tobytes()
         if key in self._recent_slots:
             return self._recent_slots[key]
         t0 = time.perf_counter()
-        T = posed.shape[0]
-        pslot = np.empty((T, self.query.size), np.int64)
+        points = FramePoints(posed)
+        pslot = np.empty((posed.shape[0], self.query.size), np.int64)
         for g, rs in enumerate(self._ref_slots):
             qs = np.flatnonzero(self.query_group == g)
-            qslot = self._query_slot[qs]
-            for t in range(T):
-                _, k = cKDTree(posed[t, rs], balanced_tree=False, compact_nodes=False).query(posed[t, qslot])
-                pslot[t, qs] = rs[k]
+            pslot[:, qs] = rs[points.nearest(self._query_slot[qs], rs)]
         self.neighbour_time_s += time.perf_counter() - t0
+        if not remember:
+            return pslot
         self._recent_slots[key] = pslot
         while len(self._recent_slots) > SLOTS_KEPT:
             self._recent_slots.pop(next(iter(self._recent_slots)))
@@ -137,7 +130,7 @@ class VertexPenetrationTerm(InlineEvaluation):
                            need_gradient: bool = True) -> tuple[float, np.ndarray | None, np.ndarray]:
         """E_pen, dE_pen/drotations (T, J, 4) and the pairs (T, N) at (T, J, 4) rotations and (T, 3) root.
 
-        Correspondences are refreshed for these rotations (a KD-tree per frame and query group); the
+        Correspondences are refreshed for these rotations (``energy.nearest``, per frame and query group); the
         gradient holds them fixed (``need_gradient=False``: value and pairs only, gradient None). Value and
         gradient with respect to the joint transforms are computed in NumPy, then pulled back to the
         rotations through a reverse-mode CasADi function of forward kinematics.

@@ -45,7 +45,7 @@ def test_fast_value_and_gradient_match_the_symbolic_function(capsules):
     sym_value, sym_grad = term.function(3)(clip_matrix(rot), root.T, *term.pair_inputs(pairs))
     assert value == pytest.approx(float(sym_value), rel=1e-9)
     np.testing.assert_allclose(grad, np.array(sym_grad).T.reshape(grad.shape), rtol=1e-6, atol=1e-12)
-    # Pairs may differ from the KD-tree's only between equidistant vertices: same value.
+    # The same search finds both pairs: the same value.
     assert term.value_numpy(rot, root, term.correspondences(rot, root)) == pytest.approx(value, rel=1e-9)
 
 
