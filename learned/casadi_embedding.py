@@ -4,7 +4,9 @@
 of the rotations ``Q`` (the energy's layout, ``energy.terms.clip_matrix``)
 and root ``R`` on one rig, computed in float32. Its reverse derivative
 (``nadj == 1``) is a second Callback that takes the adjoint seed of ``emb``
-and returns the vector-Jacobian products for ``Q`` and ``R``; it reuses the
+and returns the vector-Jacobian products for ``Q`` and ``R``. Both read
+their inputs and write their outputs through CasADi's buffer interface
+(``eval_buffer``: the nonzeros in place, no DM conversion). The reverse reuses the
 torch graph of a recent forward evaluation at the same inputs (CasADi calls
 the forward and then the reverse on the same point when it evaluates a value
 with its gradient, and the solver asks for the gradient at the line-search
@@ -40,6 +42,17 @@ def _one_thread():
     finally:
         if before != 1:
             torch.set_num_threads(before)
+
+
+def _values(buffer, size: int) -> np.ndarray:
+    """The float64 nonzeros of a buffer-interface input; CasADi passes None for an all-zero one."""
+    return np.zeros(size) if buffer is None else np.frombuffer(buffer, dtype=np.float64)
+
+
+def _write(buffer, values: torch.Tensor) -> None:
+    """Write a result into a buffer-interface output (row-major ``values``), unless CasADi did not ask for it."""
+    if buffer is not None:
+        np.frombuffer(buffer, dtype=np.float64)[:] = values.detach().double().numpy().ravel()
 
 
 GRAPHS_KEPT = 4  # the line search's three candidates and the current point
@@ -78,14 +91,17 @@ class EmbeddingCallback(ca.Callback):
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(self.D, self.W)
 
-    def graph(self, Q: np.ndarray, R: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Leaf tensors q (T, J, 4), r (T, 3) and embeddings (W, D) with their autograd graph at ``Q``, ``R``."""
-        key = (Q.tobytes(), R.tobytes())
+    def graph(self, q_values, r_values) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Leaf tensors q (T, J, 4), r (T, 3) and embeddings (W, D) with their autograd graph at the inputs'
+        nonzeros ``q_values`` (Q column-major: the (T, J, 4) rotations in C order) and ``r_values`` (likewise)."""
+        q_np = _values(q_values, self.T * self.J * 4)
+        r_np = _values(r_values, self.T * 3)
+        key = (q_np.tobytes(), r_np.tobytes())
         if key in self._graphs:
             self.evaluations["graph_reused"] += 1
             return self._graphs[key]
-        q = torch.tensor(Q.T.reshape(self.T, self.J, 4), dtype=torch.float32, requires_grad=True)
-        r = torch.tensor(R.T, dtype=torch.float32, requires_grad=True)
+        q = torch.tensor(q_np.reshape(self.T, self.J, 4), dtype=torch.float32, requires_grad=True)
+        r = torch.tensor(r_np.reshape(self.T, 3), dtype=torch.float32, requires_grad=True)
         with torch.enable_grad():
             emb = self.sem.embed_rotations(self.skeleton, self.joints, self.rest, q, r, self.fps)
         self._graphs[key] = (q, r, emb)
@@ -93,14 +109,18 @@ class EmbeddingCallback(ca.Callback):
             self._graphs.pop(next(iter(self._graphs)))
         return q, r, emb
 
-    def eval(self, arg):
+    def has_eval_buffer(self) -> bool:
+        return True
+
+    def eval_buffer(self, arg, res) -> int:
+        """Embeddings (D, W) into ``res[0]`` from the nonzeros of Q and R (``arg``), in place (no DM)."""
         t0 = time.perf_counter()
         self.evaluations["forward"] += 1
         with _one_thread():
-            _, _, emb = self.graph(np.asarray(arg[0], dtype=np.float64), np.asarray(arg[1], dtype=np.float64))
-        out = [ca.DM(emb.detach().double().numpy().T)]
+            _, _, emb = self.graph(arg[0], arg[1])
+        _write(res[0], emb)  # (W, D) row-major: (D, W) column-major
         self.seconds += time.perf_counter() - t0
-        return out
+        return 0
 
     def has_reverse(self, nadj: int) -> bool:
         return nadj == 1
@@ -131,14 +151,19 @@ class _EmbeddingReverse(ca.Callback):
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
         return self.forward.get_sparsity_in(i)
 
-    def eval(self, arg):
+    def has_eval_buffer(self) -> bool:
+        return True
+
+    def eval_buffer(self, arg, res) -> int:
+        """adj_Q and adj_R into ``res`` from Q, R, emb and the seed adj_emb (``arg``, nonzeros, column-major)."""
         t0 = time.perf_counter()
         f = self.forward
         f.evaluations["reverse"] += 1
         with _one_thread():
-            q, r, emb = f.graph(np.asarray(arg[0], dtype=np.float64), np.asarray(arg[1], dtype=np.float64))
-            seed = torch.tensor(np.asarray(arg[3], dtype=np.float64).T, dtype=torch.float32)
+            q, r, emb = f.graph(arg[0], arg[1])
+            seed = torch.tensor(_values(arg[3], f.W * f.D).reshape(f.W, f.D), dtype=torch.float32)
             gq, gr = torch.autograd.grad(emb, (q, r), seed, retain_graph=True)
-        out = [ca.DM(gq.double().numpy().reshape(f.T, 4 * f.J).T), ca.DM(gr.double().numpy().T)]
+        _write(res[0], gq)  # (T, J, 4) row-major: (4J, T) column-major
+        _write(res[1], gr)
         f.seconds += time.perf_counter() - t0
-        return out
+        return 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from refm_opt.energy.buffered import BufferedFunction
 from refm_opt.energy.symbolic import fk_symbolic, qmul, qrotate
 from refm_opt.energy.terms import clip_matrix
 from refm_opt.skeleton import Skeleton
@@ -52,23 +53,22 @@ class JointTransformMap:
         J = skeleton.num_joints
         q, root = ca.SX.sym("q", 4 * J), ca.SX.sym("root", 3)
         self.function = ca.Function("fkA", [q, root], [joint_transforms_symbolic(skeleton, q, root)], ["q", "root"], ["A"])
-        self._mapped: dict[int, tuple[ca.Function, ca.Function]] = {}
+        self._mapped: dict[int, tuple[BufferedFunction, BufferedFunction]] = {}
 
-    def _functions(self, T: int) -> tuple[ca.Function, ca.Function]:
+    def _functions(self, T: int) -> tuple[BufferedFunction, BufferedFunction]:
         if T not in self._mapped:  # built once per clip length
-            self._mapped[T] = (self.function.map(T), self.function.reverse(1).map(T))
+            self._mapped[T] = (BufferedFunction(self.function.map(T)), BufferedFunction(self.function.reverse(1).map(T)))
         return self._mapped[T]
 
     def transforms(self, rotations: np.ndarray, root: np.ndarray) -> np.ndarray:
         """(T, J, 12) transforms for local rotations (T, J, 4) and root translations (T, 3), metres."""
         T, J = rotations.shape[:2]
         fka, _ = self._functions(T)
-        return np.array(fka(clip_matrix(rotations), root.T)).reshape(J, T, 12).transpose(1, 0, 2)
+        return fka(clip_matrix(rotations), root.T)[0].reshape(J, T, 12).transpose(1, 0, 2)
 
     def pullback(self, rotations: np.ndarray, root: np.ndarray, grad_transforms: np.ndarray) -> np.ndarray:
         """dE/drotations (T, J, 4) from dE/dtransforms (T, J, 12) at (rotations, root)."""
         T, J = rotations.shape[:2]
         _, rev = self._functions(T)
-        adj = rev(clip_matrix(rotations), root.T, np.zeros((J, 12 * T)),
-                  grad_transforms.transpose(1, 0, 2).reshape(J, 12 * T))
-        return np.array(adj[0]).T.reshape(T, J, 4)
+        adj = rev(clip_matrix(rotations), root.T, None, grad_transforms.transpose(1, 0, 2).reshape(J, 12 * T))
+        return adj[0].T.reshape(T, J, 4)

@@ -23,6 +23,7 @@ import numpy as np
 
 from refm_opt import quaternion as quat
 from refm_opt.canonical import LIMB_JOINTS
+from refm_opt.energy.buffered import BufferedFunction
 from refm_opt.energy.config import EnergyConfig
 from refm_opt.energy.functions import TERM_NAMES, build_energy, build_energy_value
 from refm_opt.energy.pen_protocol import PenTerm
@@ -104,6 +105,7 @@ class EnergyProblem:
         self.semantic = semantic if config.sem > 0 else None
         key = (skeleton, initial.num_frames, self.editable, self.curv_joints, config.dt, config.eps, self.semantic)
         self.function, self.value_function = build_energy(*key), build_energy_value(*key)
+        self._calls = {True: BufferedFunction(self.function), False: BufferedFunction(self.value_function)}
         self.kappa0 = kappa_numpy(skeleton, self.rot0, initial.root_translation, self.curv_joints, config.dt, config.eps)
         self.pen_term = pen_term if config.pen > 0 else None
         self.weights, self.pen_weight = _scaled_weights(config, units, self.kappa0, self.pen_term, self.semantic)
@@ -133,17 +135,17 @@ class EnergyProblem:
             pen_s0 = pen.seconds
             pen.submit(rotations[::k], self.initial.root_translation[::k], need_gradient)
         try:
-            out = (self.function if need_gradient else self.value_function)(*args)
+            out = self._calls[need_gradient](*args)
         finally:
             t1 = time.perf_counter()
             if pen is not None:
                 pen_result = pen.result()
         self.timings["energy_s"] += t1 - t0
-        grad = np.array(out[5]).T.reshape(T, J, 4) if need_gradient else None
-        terms = dict(zip(TERM_NAMES, (float(out[1]), float(out[2]), float(out[3]))))
+        grad = out[5].T.reshape(T, J, 4) if need_gradient else None
+        terms = dict(zip(TERM_NAMES, (out[1].item(), out[2].item(), out[3].item())))
         if self.semantic is not None:
-            terms["sem"] = float(out[6] if need_gradient else out[5])
-        total = float(out[0])
+            terms["sem"] = (out[6] if need_gradient else out[5]).item()
+        total = out[0].item()
         if pen is not None:
             value, pen_grad, _ = pen_result
             terms["pen"] = value
