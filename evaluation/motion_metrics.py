@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from refm_opt.canonical import FOOT_JOINTS
-from refm_opt.kinematics import motion_world
+from refm_opt.kinematics import joint_positions
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.plugins import SemanticModel
 from refm_opt.rig_measures import rest_leg_length, rig_height
@@ -48,9 +48,8 @@ SKATE_HEIGHT = 0.05  # H of the height-weighted foot skating, metres for a 1.7 m
 
 def canonical_positions(skeleton: Skeleton, mapping: RigMapping, motion: Motion) -> tuple[np.ndarray, np.ndarray]:
     """World positions (T, M, 3) of the M mapped canonical joints and their canonical indices (M,)."""
-    pos, _ = motion_world(skeleton, motion)
     canon = np.flatnonzero(mapping.to_rig >= 0)
-    return pos[:, mapping.to_rig[canon]], canon
+    return joint_positions(skeleton, motion, mapping.to_rig[canon]), canon
 
 
 def curvature(skeleton: Skeleton, mapping: RigMapping, motion: Motion) -> float:
@@ -70,17 +69,16 @@ def position_error(
     if gt_motion.num_frames != motion.num_frames:
         raise ValueError(f"ground truth has {gt_motion.num_frames} frames, the motion {motion.num_frames}")
     shared = np.flatnonzero((mapping.to_rig >= 0) & (gt_mapping.to_rig >= 0))
-    pos, _ = motion_world(skeleton, motion)
-    gt, _ = motion_world(gt_skeleton, gt_motion)
-    err = np.linalg.norm(pos[:, mapping.to_rig[shared]] - gt[:, gt_mapping.to_rig[shared]], axis=-1)
+    pos = joint_positions(skeleton, motion, mapping.to_rig[shared])
+    gt = joint_positions(gt_skeleton, gt_motion, gt_mapping.to_rig[shared])
+    err = np.linalg.norm(pos - gt, axis=-1)
     return float(err.mean() / rig_height(gt_skeleton, gt_mapping))
 
 
 def _foot_steps(skeleton: Skeleton, mapping: RigMapping, motion: Motion, names: tuple[str, ...]):
     """Foot positions (T, F, 3) of the joints ``names`` (all mapped), horizontal speeds (T-1, F) in m/s, and
     the (T-1,) bool frame steps that are motion (not across a cut)."""
-    pos, _ = motion_world(skeleton, motion)
-    p = pos[:, mapping.rig_indices(names)]
+    p = joint_positions(skeleton, motion, mapping.rig_indices(names))
     speed = np.linalg.norm(p[1:, :, [0, 2]] - p[:-1, :, [0, 2]], axis=-1) * motion.fps
     cut = cut_steps(motion.root_translation, motion.fps, rest_leg_length(skeleton, mapping))
     return p, speed, ~cut
@@ -101,9 +99,9 @@ def foot_skating(skeleton: Skeleton, mapping: RigMapping, motion: Motion,
     names = tuple(n for n in FOOT_JOINTS if mapping.rig_index(n) >= 0 and src_map.rig_index(n) >= 0)
     if motion.num_frames < 2 or not names:
         return 0.0
-    src_pos, _ = motion_world(src_sk, src_motion)
+    src_feet = joint_positions(src_sk, src_motion, [src_map.rig_index(n) for n in names])
     leg = rest_leg_length(src_sk, src_map)
-    contact = np.stack([detect_contacts(src_pos[:, src_map.rig_index(n)], src_motion.fps, leg) for n in names], axis=1)
+    contact = np.stack([detect_contacts(src_feet[:, k], src_motion.fps, leg) for k in range(len(names))], axis=1)
     _, speed, moving = _foot_steps(skeleton, mapping, motion, names)
     both = contact[1:] & contact[:-1] & moving[:, None]
     return float(speed[both].mean()) if both.any() else 0.0

@@ -34,7 +34,8 @@ Choices:
 Speed: per frame one KD-tree per body part, shared by all groups; a group
 searches the part nearest to it first, then only the points whose distance
 to another part's bounding box can still beat their best; the frames of a
-clip are shared by two forked worker processes.
+clip are shared by two forked worker processes, and a long clip is posed and
+searched ``FRAME_CHUNK`` frames at a time (bounded memory).
 ``penetration_naive`` is a brute-force reference with the same definition.
 """
 
@@ -49,9 +50,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, ROOT_RADIUS, BodyRegions, body_regions
+from refm_opt.chunks import frame_chunks
 from refm_opt.kinematics import motion_world
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.processes import fork_available
+from refm_opt.progress import progress_bar
 from refm_opt.skeleton import Character, Motion
 from refm_opt.skinning import BlendSkinner, skin_with_normals, vertex_normals
 
@@ -241,8 +244,30 @@ class PenetrationMetric:
 
         Frames are split between ``self.workers`` forked processes when there are enough of them.
         """
+        return self._result([self._count_frames(positions, world_rotations, keep_flags)])
+
+    def evaluate(self, motion: Motion, keep_flags: bool = False) -> PenResult:
+        """Pen of ``motion`` on the character's skeleton, by chunks of ``FRAME_CHUNK`` frames (bounded memory on
+        long clips, with a progress bar when there are several; the result is that of one pass)."""
+        sk = self.character.skeleton
+        motion.check_skeleton(sk)
+        chunks = list(frame_chunks(motion.num_frames)) or [(0, 0)]
+        bar = progress_bar(total=motion.num_frames, desc="Pen metric", unit="frame", leave=False) if len(chunks) > 1 else None
+        blocks = []
+        try:
+            for a, b in chunks:
+                pos, rot = motion_world(sk, motion.frames(a, b))
+                blocks.append(self._count_frames(pos, rot, keep_flags))
+                if bar is not None:
+                    bar.update(b - a)
+        finally:
+            if bar is not None:
+                bar.close()
+        return self._result(blocks)
+
+    def _count_frames(self, positions: np.ndarray, world_rotations: np.ndarray, keep_flags: bool) -> tuple:
+        """``_count`` of posed frames, their spans shared by forked workers when there are enough frames."""
         T = positions.shape[0]
-        nq, nq_s, nq_l = self.num_query
         spans = np.array_split(np.arange(T), self.workers if T >= 8 * self.workers else 1)
         if len(spans) > 1 and fork_available():
             global _FORKED_METRIC
@@ -253,10 +278,14 @@ class PenetrationMetric:
             _FORKED_METRIC = None
         else:
             parts = [self._count(positions, world_rotations, keep_flags)]
-        counts = np.concatenate([p[0] for p in parts])
-        hits = np.concatenate([p[1] for p in parts]) if keep_flags else None
-        lowest = np.concatenate([p[2] for p in parts])
-        strict_hits = np.concatenate([p[3] for p in parts]) if keep_flags else None
+        return tuple(None if parts[0][k] is None else np.concatenate([p[k] for p in parts]) for k in range(4))
+
+    def _result(self, blocks: list[tuple]) -> PenResult:
+        """The ``PenResult`` of consecutive ``_count_frames`` blocks (counts, hits, lowest, strict hits)."""
+        counts, hits, lowest, strict_hits = (
+            None if blocks[0][k] is None else np.concatenate([b[k] for b in blocks]) for k in range(4))
+        T = counts.shape[0]
+        nq, nq_s, nq_l = self.num_query
         per = counts[:, 0] / max(nq, 1)
         per_s = counts[:, 1] / max(nq_s, 1)
         per_l = counts[:, 2] / max(nq_l, 1)
@@ -286,11 +315,6 @@ class PenetrationMetric:
                 counts[a + k] = self._frame(verts[k], normals[k], None if hits is None else hits[a + k],
                                             None if strict is None else strict[a + k])
         return counts, hits, lowest, strict
-
-    def evaluate(self, motion: Motion, keep_flags: bool = False) -> PenResult:
-        """Pen of ``motion`` on the character's skeleton."""
-        pos, rot = motion_world(self.character.skeleton, motion)
-        return self.evaluate_world(pos, rot, keep_flags)
 
     def rest_floor(self) -> tuple[float, float, float]:
         """(Pen, strict Pen, limb Pen) of the character's rest pose."""

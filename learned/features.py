@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from refm_opt.canonical import topology
-from refm_opt.kinematics import motion_world
+from refm_opt.kinematics import joint_positions
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.resample import resampled_length
 from refm_opt.skeleton import Motion, Skeleton
@@ -60,8 +60,7 @@ def body_rig_joints(skeleton: Skeleton, mapping: RigMapping) -> np.ndarray:
 
 def body_positions(skeleton: Skeleton, mapping: RigMapping, motion: Motion) -> np.ndarray:
     """World positions (T, 22, 3), metres, of the body joints of ``motion`` on its rig."""
-    pos, _ = motion_world(skeleton, motion)
-    return pos[:, body_rig_joints(skeleton, mapping)]
+    return joint_positions(skeleton, motion, body_rig_joints(skeleton, mapping))
 
 
 def rest_body_positions(skeleton: Skeleton, mapping: RigMapping) -> np.ndarray:

@@ -37,6 +37,7 @@ from learned.features import (
 
 
 FUNCTIONS_KEPT = 16
+EMBED_BATCH = 256  # windows the encoder sees at once when embedding a long clip (``SemanticModel.embed``)
 
 
 class SemanticModel:
@@ -66,18 +67,26 @@ class SemanticModel:
         """How many windows a clip of ``frames`` at ``fps`` is tiled into."""
         return len(window_starts(resampled_length(frames, fps, ENCODER_FPS), self.window_frames))
 
-    def embed_positions(self, positions: torch.Tensor, rest: torch.Tensor, fps: float) -> torch.Tensor:
-        """Window embeddings (W, D) of body positions (T, 22, 3) with rest positions (22, 3); differentiable."""
+    def embed_positions(self, positions: torch.Tensor, rest: torch.Tensor, fps: float,
+                        batch: int | None = None) -> torch.Tensor:
+        """Window embeddings (W, D) of body positions (T, 22, 3) with rest positions (22, 3); differentiable.
+
+        ``batch``: when there are more windows, the encoder sees them ``batch`` at a time (bounded memory on
+        long clips; not for gradients).
+        """
         P = clip_windows(resample_frames(positions, fps), self.window_frames)
         features, condition = window_features(P, rest[None].expand(P.shape[0], -1, -1), ENCODER_FPS)
-        return self.model(features, condition)
+        if batch is None or P.shape[0] <= batch:
+            return self.model(features, condition)
+        return torch.cat([self.model(features[a:a + batch], condition[a:a + batch])
+                          for a in range(0, P.shape[0], batch)])
 
     def embed(self, skeleton: Skeleton, mapping: RigMapping, motion: Motion) -> np.ndarray:
         """Window embeddings (W, D), float64, of ``motion`` on its rig (unit rows)."""
         P = torch.as_tensor(body_positions(skeleton, mapping, motion), dtype=torch.float32)
         rest = torch.as_tensor(rest_body_positions(skeleton, mapping), dtype=torch.float32)
         with torch.no_grad():
-            return self.embed_positions(P, rest, motion.fps).double().numpy()
+            return self.embed_positions(P, rest, motion.fps, EMBED_BATCH).double().numpy()
 
     def embedding_function(self, skeleton: Skeleton, mapping: RigMapping, frames: int, fps: float):
         """CasADi Function ``(Q (4J, T), R (3, T)) -> emb (D, W)`` with a torch reverse derivative (cached)."""

@@ -20,8 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from refm_opt.canonical import FOOT_JOINTS, SIDES
-from refm_opt.chunks import frame_chunks
-from refm_opt.kinematics import motion_world
+from refm_opt.kinematics import joint_positions
 from refm_opt.rig import RigPair
 from refm_opt.rig_measures import rest_leg_length
 from refm_opt.retarget.contacts import ContactConfig, detect_contacts
@@ -87,9 +86,7 @@ def leg_freedom(pair: RigPair, source: Motion, config: ContactConfig | None = No
     free = np.ones((T, len(sides)))
     if T and sides:
         feet = [j for f, _ in sides for j in f]
-        pos = np.empty((T, len(feet), 3))
-        for a, b in frame_chunks(T):  # only the foot joints are kept: long clips stay small
-            pos[a:b] = motion_world(src.skeleton, source.frames(a, b))[0][:, feet]
+        pos = joint_positions(src.skeleton, source, feet)
         leg = rest_leg_length(src.skeleton, src.mapping)
         blend = max(1, int(round(config.blend_s * source.fps)))
         k = 0

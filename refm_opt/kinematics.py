@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from refm_opt import quaternion as quat
+from refm_opt.chunks import frame_chunks
 from refm_opt.kinematic_chain import chain_forward
 from refm_opt.skeleton import Motion, Skeleton
 
@@ -39,6 +40,20 @@ def motion_world(skeleton: Skeleton, motion: Motion) -> tuple[np.ndarray, np.nda
     """``forward_kinematics`` of a ``Motion``: positions (T, J, 3), rotations (T, J, 4)."""
     motion.check_skeleton(skeleton)
     return forward_kinematics(skeleton, motion.rotations, motion.root_translation, motion.joint_translations)
+
+
+def joint_positions(skeleton: Skeleton, motion: Motion, joints) -> np.ndarray:
+    """World positions (T, len(joints), 3), metres, of the joints ``joints`` (indices) of a ``Motion``.
+
+    Computed by frame chunks (``chunks.FRAME_CHUNK``) keeping only those joints, so a long clip of a large rig
+    never holds its full (T, J) kinematics; bit-identical to ``motion_world(...)[0][:, joints]``.
+    """
+    motion.check_skeleton(skeleton)
+    joints = np.asarray(joints, dtype=np.int64)
+    out = np.empty((motion.num_frames, joints.size, 3))
+    for a, b in frame_chunks(motion.num_frames):
+        out[a:b] = motion_world(skeleton, motion.frames(a, b))[0][:, joints]
+    return out
 
 
 def local_from_world(skeleton: Skeleton, world_rotations: np.ndarray) -> np.ndarray:

@@ -181,3 +181,23 @@ def test_limb_pen_leaves_the_head_group_out(demo_target):
     n_all, _, n_limb = metric.num_query
     head_hits = both.pen * n_all - both.pen_limb * n_limb
     assert head_hits > 0.1 * (n_all - n_limb)  # counted by Pen only
+
+
+def test_metrics_by_frame_chunks_equal_one_pass(demo_target, demo_clip, monkeypatch):
+    """Long clips are evaluated by chunks of frames (bounded memory): every metric is that of one pass."""
+    from refm_opt import chunks
+    from refm_opt.pipeline import RetargetOptions, retarget
+    from evaluation.metrics import MotionEvaluator
+
+    result = retarget(demo_clip, demo_target, RetargetOptions(frames="0:40"))
+    pair = result.pair
+    evaluator = MotionEvaluator(demo_target.character, pair.target.mapping)
+    source = (pair.source.skeleton, pair.source.mapping, pair.source.motion)
+    one_pass = evaluator.evaluate(result.motion, source)
+    flags = evaluator.pen.evaluate(result.motion, keep_flags=True)
+    monkeypatch.setattr(chunks, "FRAME_CHUNK", 7)  # 6 chunks, the last one short
+    assert evaluator.evaluate(result.motion, source) == one_pass
+    chunked = evaluator.pen.evaluate(result.motion, keep_flags=True)
+    for name in ("per_frame", "per_frame_strict", "per_frame_limb", "penetrating", "penetrating_strict", "lowest",
+                 "hit_reference"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(flags, name))

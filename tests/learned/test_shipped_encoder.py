@@ -47,3 +47,16 @@ def test_direct_refinement_uses_e_sem_by_default(demo_clip, demo_target):
     assert energy["sem"].startswith("on") and energy["weights"]["sem"] == 0.5
     assert "sem" in energy["terms"]["initial"] and 0.0 <= energy["terms"]["initial"]["sem"] < 0.1
     assert all(b <= a for a, b in zip(energy["history"], energy["history"][1:]))
+
+
+def test_a_long_clip_is_embedded_in_window_batches_with_the_same_result(model, demo_clip, monkeypatch):
+    import learned.semantic as semantic
+
+    from refm_opt.mapping.rig_mapping import map_rig
+
+    sk = demo_clip.skeleton
+    mapping = map_rig(sk)
+    whole = model.embed(sk, mapping, demo_clip.motion)
+    assert whole.shape[0] >= 3
+    monkeypatch.setattr(semantic, "EMBED_BATCH", 2)
+    np.testing.assert_allclose(model.embed(sk, mapping, demo_clip.motion), whole, rtol=0, atol=1e-6)

@@ -75,3 +75,13 @@ def test_motion_checks_by_chunks_name_the_frame(monkeypatch):
     rot[8, 0, 2] = np.nan
     with pytest.raises(InputError, match="frame 8"):
         Motion(rot, np.zeros((10, 3)), 30.0)
+
+
+@pytest.mark.parametrize("chunk", [1, 4, 2048])
+def test_joint_positions_by_chunks_are_those_of_the_whole_clip(chunk, demo_clip, monkeypatch):
+    from refm_opt.kinematics import joint_positions, motion_world
+
+    sk, motion = demo_clip.skeleton, demo_clip.motion.frames(0, 11)
+    whole = motion_world(sk, motion)[0]
+    monkeypatch.setattr(chunks, "FRAME_CHUNK", chunk)
+    np.testing.assert_array_equal(joint_positions(sk, motion, [0, 5, 2]), whole[:, [0, 5, 2]])
