@@ -79,6 +79,9 @@ class BvhClip:
     positions: PositionChoice = PositionChoice("absolute", "default")
 
 
+MAX_OFFSET = 1e9  # file units: no bone is longer (1,000 km in millimetres); larger numbers are corrupt
+
+
 class _Tokens:
     """Whitespace tokens of the HIERARCHY part with their line numbers."""
 
@@ -121,6 +124,9 @@ class _Tokens:
                 raise InputError(f"expected a number, found {tok!r}", self.path, f"line {line}") from None
             if not np.isfinite(vals[-1]):
                 raise InputError(f"value {tok!r} is not finite", self.path, f"line {line}")
+            if abs(vals[-1]) > MAX_OFFSET:
+                raise InputError(f"offset {tok!r} is beyond {MAX_OFFSET:g} file units (a corrupt number?)", self.path,
+                                 f"line {line}")
         return np.array(vals)
 
 

@@ -85,6 +85,7 @@ BAD_CASES = {
     "duplicate_joint": (SMALL.replace("JOINT Leg", "JOINT Head"), "used twice"),
     "unknown_channel": (SMALL.replace("Xrotation Zrotation Yrotation", "Xrotation Zrotation Wrotation"), "unknown channel"),
     "bad_offset": (SMALL.replace("OFFSET 3 -1 0", "OFFSET 3 -1"), "expected a number"),
+    "huge_offset": (SMALL.replace("OFFSET 3 -1 0", "OFFSET 3 -1e200 0"), "beyond 1e+09 file units"),
     "wrong_count": (SMALL.replace("1 2 3 4 5 6\n", "1 2 3 4 5\n"), "has 17 values"),
 }
 
