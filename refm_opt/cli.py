@@ -96,7 +96,8 @@ def _options(args: argparse.Namespace):
 def cmd_retarget(args: argparse.Namespace) -> int:
     from refm_opt.pipeline import retarget_files
 
-    report = retarget_files(args.source, args.target, args.output, _options(args), args.report)
+    report = retarget_files(args.source, args.target, args.output, _options(args), args.report,
+                            args.report_metrics)
     print(f"wrote {args.output}: {report['frames']} frames at {report['fps']:g} fps "
           f"({report['init']} + {report['refine']}, {report['wall_time_s']:.2f} s)")
     if args.report:
@@ -302,6 +303,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", required=True, help="target character .glb/.gltf/.fbx (or .bvh skeleton)")
     p.add_argument("-o", "--output", required=True, help="output .bvh, .glb or .fbx (FBX needs `refm setup-blender`)")
     p.add_argument("--report", metavar="FILE.json", help="write a JSON report")
+    p.add_argument("--report-metrics", choices=("all", "fast"), default="all",
+                   help="the report's metrics: all, or fast (no Pen family: for long clips, where Pen skins every frame)")
     _add_retarget_options(p)
     p.set_defaults(func=cmd_retarget)
 

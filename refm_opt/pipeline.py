@@ -239,16 +239,19 @@ def write_motion(path: str | Path, result: RetargetResult) -> None:
 
 def retarget_files(
     source: str | Path, target: str | Path, output: str | Path, options: RetargetOptions | None = None,
-    report_path: str | Path | None = None,
+    report_path: str | Path | None = None, report_metrics: str = "all",
 ) -> dict:
-    """Read, retarget, write the output and optionally a JSON report, all or nothing; returns the report."""
+    """Read, retarget, write the output and optionally a JSON report, all or nothing; returns the report.
+
+    ``report_metrics``: the report's metrics, ``all`` or ``fast`` (no mesh metrics; see ``retarget``).
+    """
     options = options or RetargetOptions()
     t0 = time.perf_counter()
     source, target, output = Path(source), Path(target), Path(output)
     _check_paths(source, target, output, None if report_path is None else Path(report_path))
     clip = load_clip(source, options.source_units, options.animation, bvh_positions=options.source_bvh_positions)
     tgt = load_target(target, options.target_units, options.target_bvh_positions)
-    result = retarget(clip, tgt, options, with_metrics=report_path is not None)
+    result = retarget(clip, tgt, options, with_metrics=report_path is not None, metrics=report_metrics)
     motion, report = result.motion, dict(result.report)
     del clip, result  # the source frames and the rig pair go before the output is formatted (long clips)
     files = {output: motion_file_bytes(output, tgt, motion)}

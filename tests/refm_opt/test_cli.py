@@ -49,6 +49,19 @@ def test_retarget_report_keys(tmp_path, demo_paths):
     assert report["mapping"]["mapped"]["LeftArm"] == ["CC_Base_L_Upperarm", "mixamorig:LeftArm"]
 
 
+def test_fast_report_metrics_leave_the_mesh_metrics_out(tmp_path, demo_paths):
+    out, rep = tmp_path / "o.bvh", tmp_path / "r.json"
+    args = ["retarget", str(demo_paths[0]), "--target", str(demo_paths[1]), "-o", str(out), "--frames", "0:30",
+            "--report", str(rep)]
+    assert main(args + ["--report-metrics", "fast"]) == 0
+    fast = json.loads(rep.read_text())["metrics"]["final"]
+    assert "pen_strict" not in fast and fast["floor_pen"] is None and fast["curv"] > 0 and fast["sem_sim"] > 0.5
+    assert main(args) == 0
+    full = json.loads(rep.read_text())["metrics"]["final"]
+    assert full["pen_strict"] >= 0 and {k: full[k] for k in fast if k != "floor_pen"} == {
+        k: v for k, v in fast.items() if k != "floor_pen"}
+
+
 def test_bvh_target_keeps_its_layout_and_unit(tmp_path, cmu131_path, demo_paths):
     out = tmp_path / "on_cmu.bvh"
     assert main(["retarget", str(demo_paths[0]), "--target", str(cmu131_path), "-o", str(out)]) == 0
