@@ -72,7 +72,7 @@ class SemanticModel:
         """Window embeddings (W, D) of body positions (T, 22, 3) with rest positions (22, 3); differentiable.
 
         ``batch``: when there are more windows, the encoder sees them ``batch`` at a time (bounded memory on
-        long clips; not for gradients).
+        long clips).
         """
         P = clip_windows(resample_frames(positions, fps), self.window_frames)
         features, condition = window_features(P, rest[None].expand(P.shape[0], -1, -1), ENCODER_FPS)

@@ -23,7 +23,8 @@ CHUNK_ELEMENTS = 1 << 22  # float32 scores held at once (16 MB)
 
 class FramePoints:
     """Points (F, S, 3) of F frames, any unit, among which ``nearest`` finds neighbours; prepared once
-    (centred float32 copy, squared norms, ambiguity band per frame) for any number of lookups."""
+    (a float32 copy relative to each frame's first point, squared norms, the ambiguity band per frame) for any
+    number of lookups."""
 
     def __init__(self, points: np.ndarray):
         self.points = points
