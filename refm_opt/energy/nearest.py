@@ -5,12 +5,13 @@ of a few thousand reference samples, on every sampled frame and for every
 line-search candidate. A KD-tree per frame costs more to build than its few
 queries save. Here all candidates are scored at once in float32 by one
 batched product, ``|q - r|^2 - |q|^2 = |r|^2 - 2 q.r`` (``|q|^2`` does not
-change the arg-min), in coordinates relative to a point of the frame (its first). A query whose
-runner-up (the lowest score once its best is set aside) lies within
-``REL_TOL`` of the frame's largest squared norm of its best (far above
-float32 rounding, about 1e-6 of it) is decided again in float64 from the
-exact squared distances. The result is therefore the exact nearest
-neighbour (the first of exact ties), whatever the float32 rounding.
+change the arg-min), in coordinates relative to the frame's first point. A
+query whose runner-up (the lowest score once its best is set aside) lies
+within ``REL_TOL`` of the frame's largest squared norm of its best (four
+times the float32 rounding bound of a score difference, about 2.5e-6 of it)
+is decided again in float64 from the exact squared distances of the
+candidates in that band. The result is therefore the exact nearest neighbour
+(the first of exact ties), whatever the float32 rounding.
 """
 
 from __future__ import annotations
