@@ -278,12 +278,11 @@ class PenetrationMetric:
             _FORKED_METRIC = None
         else:
             parts = [self._count(positions, world_rotations, keep_flags)]
-        return tuple(None if parts[0][k] is None else np.concatenate([p[k] for p in parts]) for k in range(4))
+        return _joined(parts)
 
     def _result(self, blocks: list[tuple]) -> PenResult:
         """The ``PenResult`` of consecutive ``_count_frames`` blocks (counts, hits, lowest, strict hits)."""
-        counts, hits, lowest, strict_hits = (
-            None if blocks[0][k] is None else np.concatenate([b[k] for b in blocks]) for k in range(4))
+        counts, hits, lowest, strict_hits = _joined(blocks)
         T = counts.shape[0]
         nq, nq_s, nq_l = self.num_query
         per = counts[:, 0] / max(nq, 1)
@@ -325,6 +324,11 @@ class PenetrationMetric:
 
 
 _FORKED_METRIC: "PenetrationMetric | None" = None
+
+
+def _joined(parts: list[tuple]) -> tuple:
+    """Consecutive ``_count`` outputs (counts, hits, lowest, strict hits) joined along frames (None stays None)."""
+    return tuple(None if parts[0][k] is None else np.concatenate([p[k] for p in parts]) for k in range(4))
 
 
 def _count_span(args):

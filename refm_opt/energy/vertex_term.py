@@ -79,6 +79,9 @@ class VertexPenetrationTerm(InlineEvaluation):
         # Position of each query / reference vertex among the sampled vertices ``all_ids``.
         self._query_slot = np.searchsorted(self.all_ids, self.query)
         self._ref_slots = [np.searchsorted(self.all_ids, ref) for ref in self.references]
+        # Per query group: its queries' positions among ``self.query`` and their sample slots.
+        self._group_queries = [np.flatnonzero(self.query_group == g) for g in range(len(refs))]
+        self._group_query_slots = [self._query_slot[qs] for qs in self._group_queries]
         self._function = None  # (T, symbolic E_pen) built once per clip length
         self.transform_map = JointTransformMap(character.skeleton)
         self.neighbour_time_s = 0.0  # accumulated correspondence search time
@@ -115,9 +118,8 @@ class VertexPenetrationTerm(InlineEvaluation):
         t0 = time.perf_counter()
         points = FramePoints(posed)
         pslot = np.empty((posed.shape[0], self.query.size), np.int64)
-        for g, rs in enumerate(self._ref_slots):
-            qs = np.flatnonzero(self.query_group == g)
-            pslot[:, qs] = rs[points.nearest(self._query_slot[qs], rs)]
+        for qs, q_slots, rs in zip(self._group_queries, self._group_query_slots, self._ref_slots):
+            pslot[:, qs] = rs[points.nearest(q_slots, rs)]
         self.neighbour_time_s += time.perf_counter() - t0
         if not remember:
             return pslot
