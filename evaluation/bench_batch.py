@@ -11,7 +11,7 @@ moment every worker has done one item to the last item: the throughput
 once start-up is behind, what a long batch sees), and the speed-ups of both
 against the same method with one local worker. Then one run with
 ``--metrics all`` on copy (on ``--metric-clips`` of the clips) gives the
-metrics' own cost per item and per 120 frames. A readable table follows. Usage::
+metrics' own cost per item and per 120 frames, and the Pen metric's share of it. A readable table follows. Usage::
 
     python -m evaluation.bench_batch [--clips 8] [--targets 2] [--methods copy,ik,ik+direct] [--jobs 1,2]
         [--backends local,ray] [--window 120] [--metric-clips 2] [--data DIR] [-o DIR]
@@ -53,12 +53,14 @@ def measure(items, folder: Path, settings: BatchSettings, jobs: int, backend: st
             "s_per_120_frames": result.wall_s / max(frames / PER_FRAMES, 1e-9),
             "steady_s_per_120_frames": steady_s / max(steady_frames / PER_FRAMES, 1e-9),
             "metrics_s_per_item": sum(r.get("metrics_s") or 0.0 for r in ok) / max(len(ok), 1),
-            "metrics_s_per_120_frames": sum(r.get("metrics_s") or 0.0 for r in ok) / max(frames / PER_FRAMES, 1e-9)}
+            "metrics_s_per_120_frames": sum(r.get("metrics_s") or 0.0 for r in ok) / max(frames / PER_FRAMES, 1e-9),
+            "pen_metric_s_per_120_frames": sum(r.get("pen_metric_s") or 0.0 for r in ok) / max(frames / PER_FRAMES, 1e-9)}
 
 
 def _table(rows: list[dict]) -> str:
     cols = ("method", "backend", "jobs", "metrics", "items", "frames", "wall_s", "first_row_s", "s_per_item",
-            "s_per_120_frames", "speedup_vs_1", "steady_s_per_120_frames", "steady_speedup_vs_1", "metrics_s_per_120_frames")
+            "s_per_120_frames", "speedup_vs_1", "steady_s_per_120_frames", "steady_speedup_vs_1", "metrics_s_per_120_frames",
+            "pen_metric_s_per_120_frames")
     lines = ["| " + " | ".join(cols) + " |", "|---|---|---:|---|" + "---:|" * (len(cols) - 4)]
     for r in rows:
         lines.append("| " + " | ".join("" if r.get(c) is None else (f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]))

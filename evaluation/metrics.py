@@ -10,6 +10,8 @@ source), ``foot_skate_weighted`` (m/s), ``floor_pen`` (m), ``frames``.
 
 from __future__ import annotations
 
+import time
+
 from refm_opt.mapping.rig_mapping import RigMapping, map_rig
 from refm_opt.plugins import SemanticModel
 from refm_opt.skeleton import Character, Motion, Skeleton
@@ -50,6 +52,7 @@ class MotionEvaluator:
         self.encoder = default_encoder() if encoder == "default" else encoder
         self.pen = PenetrationMetric(character, self.mapping)
         self.floor = float(character.vertices[:, 1].min())
+        self.pen_seconds = 0.0  # time spent in the Pen metric so far (s), for reports and benchmarks
 
     def evaluate(
         self,
@@ -61,7 +64,9 @@ class MotionEvaluator:
         """The metric dict of ``motion`` (on the character's skeleton); ``mesh=False`` leaves out the Pen
         family and the floor penetration (the metrics that skin the mesh)."""
         sk = self.character.skeleton
+        t0 = time.perf_counter()
         pen = self.pen.evaluate(motion) if mesh else None
+        self.pen_seconds += time.perf_counter() - t0
         out = pen.as_dict() if mesh else {}
         out["curv"] = curvature(sk, self.mapping, motion)
         out["mse"] = None if ground_truth is None else position_error(sk, self.mapping, motion, *ground_truth)

@@ -9,9 +9,11 @@ query group (each arm with its hand, each leg, the head; see
 
 Choices:
 
-- Normals: area-weighted vertex normals of the rest mesh, turned by each
-  vertex's blended skinning matrix and renormalised (no per-frame mesh
-  normals: cheaper, and equal up to the skinning's shear).
+- Normals: area-weighted vertex normals of the rest mesh welded by
+  position (vertices split along a UV seam share the normal of all the faces
+  around them), turned by each vertex's blended skinning matrix and
+  renormalised (no per-frame mesh normals: cheaper, and equal up to the
+  skinning's shear).
 - Vertices used by no triangle are left out of both sets.
 - **Strict** variant: the open ring where a limb meets the torso makes the
   sign random for limb vertices far from the body. Strict Pen (a) skips query
@@ -21,8 +23,9 @@ Choices:
   an arm: the armpit; the hips' for a leg: the groin; the neck's for the
   head; ``body_regions.GROUP_JUNCTION``), and (c) does not count a hit whose
   nearest reference vertex lies on the open border of the remaining
-  reference surface (edges used by one triangle only). The denominator is
-  T x the strict query vertices.
+  reference surface (edges used by one triangle only, on the mesh welded by
+  position: a UV seam is not a border). The denominator is T x the strict
+  query vertices.
 - **Limb** Pen: the standard test with the arm (hand included) and leg
   query groups only, as STaR scores it; the head group is left out, whose
   hits are mostly the chin against the neck following head pitch, not
@@ -31,12 +34,17 @@ Choices:
 - Every result carries the character's rest-pose floor (every variant on
   the rest pose), since a character can score above zero standing still.
 
-Speed: per frame one KD-tree per body part, shared by all groups; a group
-searches the part nearest to it first, then only the points whose distance
-to another part's bounding box can still beat their best; the frames of a
-clip are shared by two forked worker processes, and a long clip is posed and
-searched ``FRAME_CHUNK`` frames at a time (bounded memory).
-``penetration_naive`` is a brute-force reference with the same definition.
+Speed: per frame and query group, one kd-tree over the group's strict
+reference vertices gives every query point its strict nearest vertex, and
+the junction part (searched only for the points whose distance to its
+bounding box does not exceed that) decides the standard one: one search per
+query point (``evaluation.nearest_tree``, pykdtree). The frames of a clip
+are shared by two forked worker processes, and a long clip is posed and
+searched ``FRAME_CHUNK`` frames at a time (bounded memory). On exact ties
+(duplicate vertices at UV seams) the standard test takes the lower vertex id
+between the strict and the junction candidate; within one tree, the first
+found. ``penetration_naive`` is a brute-force reference with the same
+definition.
 """
 
 from __future__ import annotations
@@ -47,7 +55,6 @@ import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from refm_opt.body_regions import GROUP_JUNCTION, PARTS, QUERY_GROUPS, ROOT_RADIUS, BodyRegions, body_regions
 from refm_opt.chunks import frame_chunks
@@ -56,7 +63,9 @@ from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.processes import fork_available
 from refm_opt.progress import progress_bar
 from refm_opt.skeleton import Character, Motion
-from refm_opt.skinning import BlendSkinner, skin_with_normals, vertex_normals
+from refm_opt.skinning import BlendSkinner, skin_with_normals, welded, welded_vertex_normals
+
+from evaluation.nearest_tree import nearest
 
 LIMB_GROUPS = ("left_arm", "right_arm", "left_leg", "right_leg")  # the query groups of limb Pen
 
@@ -105,16 +114,17 @@ class PenResult:
                 "rest_pen_limb": self.rest_pen_limb, "rest_pen_strict": self.rest_pen_strict, "rest_pen": self.rest_pen}
 
 
-def _open_border(faces: np.ndarray, keep: np.ndarray) -> np.ndarray:
-    """(V,) bool: vertices on edges used by exactly one of the faces whose vertices are all in ``keep``."""
-    f = faces[np.all(keep[faces], axis=1)]
+def _open_border(faces: np.ndarray, keep: np.ndarray, weld: np.ndarray) -> np.ndarray:
+    """(V,) bool: vertices on edges used by exactly one of the faces whose vertices are all in ``keep``, on the
+    mesh welded by position (``weld``: ``skinning.welded``), so that UV seams are not borders."""
+    f = weld[faces[np.all(keep[faces], axis=1)]]
     border = np.zeros(keep.shape[0], bool)
     if f.size == 0:
         return border
     edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
     uniq, counts = np.unique(edges, axis=0, return_counts=True)
     border[uniq[counts == 1].ravel()] = True
-    return border
+    return border[weld]
 
 
 class PenetrationMetric:
@@ -134,10 +144,11 @@ class PenetrationMetric:
         self.mapping = mapping
         self.config = config
         self.regions: BodyRegions = body_regions(character, mapping)
-        self.rest_normals = vertex_normals(character.vertices, character.faces)
+        self.rest_normals = welded_vertex_normals(character.vertices, character.faces)
         self.skinner = BlendSkinner(character, self.rest_normals)
         used = np.zeros(character.num_vertices, bool)
         used[character.faces.ravel()] = True
+        weld = welded(character.vertices)
         self.groups: dict[str, GroupSets] = {}
         rest = character.vertices
         self.part_index = [np.flatnonzero((self.regions.parts == k) & used) for k in range(len(PARTS))]
@@ -152,23 +163,20 @@ class PenetrationMetric:
             junction = PARTS.index(GROUP_JUNCTION[g])
             parts = [k for k, idx in enumerate(self.part_index) if idx.size and not in_g[idx[0]]]
             strict_ref = used & ~in_g & (self.regions.parts != junction)
-            self.groups[g] = GroupSets(query, strict_q, parts, junction, _open_border(character.faces, strict_ref))
-        # Flat arrays over all groups' query points, for the per-frame search.
+            self.groups[g] = GroupSets(query, strict_q, parts, junction, _open_border(character.faces, strict_ref, weld))
+        # Flat arrays over all groups' query points, in group order.
         sets = list(self.groups.values())
         self.query_ids = np.concatenate([s.query for s in sets])  # (N,) vertex id of every query point
         self.query_group_index = np.concatenate([np.full(s.query.size, g) for g, s in enumerate(sets)])  # into groups
         self._strict_query = np.concatenate([s.strict_query for s in sets])
         self._limb_query = np.isin(self.query_group_index, [k for k, g in enumerate(self.groups) if g in LIMB_GROUPS])
         self._borders = np.stack([s.border for s in sets])
-        self._serves = {k: np.concatenate([np.full(s.query.size, k in s.parts) for s in sets]) for k in range(len(PARTS))}
-        self._serves_strict = {k: np.concatenate([np.full(s.query.size, k in s.parts and k != s.junction) for s in sets])
-                               for k in range(len(PARTS))}
-        self._part_order = [k for k in range(len(PARTS)) if self.part_index[k].size]
-        self._serves_table = np.stack([self._serves[k] for k in self._part_order])  # (P, N)
-        self._serves_strict_table = np.stack([self._serves_strict[k] for k in self._part_order])
-        # Used vertices ordered by part, for the per-frame part bounding boxes (one reduceat).
-        self._by_part = np.concatenate([self.part_index[k] for k in self._part_order])
-        self._part_starts = np.cumsum([0] + [self.part_index[k].size for k in self._part_order[:-1]])
+        # Per group: its strict reference vertices (every part outside it but the junction) and the junction's.
+        self._strict_reference = [np.concatenate([self.part_index[k] for k in s.parts if k != s.junction] or
+                                                 [np.zeros(0, np.int64)]) for s in sets]
+        self._junction_reference = [self.part_index[s.junction] if s.junction in s.parts else np.zeros(0, np.int64)
+                                    for s in sets]
+        self._query_slices = np.cumsum([0] + [s.query.size for s in sets])
         self._rest_result = None
 
     @property
@@ -183,51 +191,30 @@ class PenetrationMetric:
         """Penetrating counts (standard, strict, limb) of one posed frame (V, 3); fills ``hits`` (N,) and
         ``strict_hits`` (N,) bool if given.
 
-        All groups' query points are searched together, one part at a time (nearest parts first);
-        a part is searched only for the points it may serve and whose distance to its bounding
-        box can still beat their best.
+        Per group, one tree over its strict reference vertices gives each query point its strict nearest
+        vertex, and one over the junction part's vertices the nearest there; the standard nearest is the
+        nearer of the two (the lower vertex id on an exact tie).
         """
         q = verts[self.query_ids]
-        N = q.shape[0]
-        best, best_s = np.full(N, np.inf), np.full(N, np.inf)
-        near, near_s = np.zeros(N, np.int64), np.full(N, -1, np.int64)
-        parts = self._part_order
-        # Squared distance of every point to every part's box (float32: it only prunes; bounds get a margin).
-        grouped = verts[self._by_part].astype(np.float32)
-        lo = np.minimum.reduceat(grouped, self._part_starts, axis=0)[:, None]  # (P, 1, 3)
-        hi = np.maximum.reduceat(grouped, self._part_starts, axis=0)[:, None]
-        q32 = q.astype(np.float32)[None]
-        gap = np.maximum(np.maximum(lo - q32, q32 - hi), 0.0)
-        gap2 = np.where(self._serves_table, np.einsum("pnd,pnd->pn", gap, gap), np.inf)  # (P, N)
-        trees = {}
-
-        def search(p: int, cand: np.ndarray, bounded: bool) -> None:
-            k = parts[p]
-            if p not in trees:
-                trees[p] = cKDTree(verts[self.part_index[k]], balanced_tree=False, compact_nodes=False)
-            serves_s = self._serves_strict[k][cand]
-            ub = float(np.where(serves_s, best_s[cand], best[cand]).max()) if bounded else np.inf
-            d, i = trees[p].query(q[cand], distance_upper_bound=ub)
-            hit = np.isfinite(d)
-            cand, d, gi, serves_s = cand[hit], d[hit], self.part_index[k][i[hit]], serves_s[hit]
-            upd = d < best[cand]
-            best[cand[upd]], near[cand[upd]] = d[upd], gi[upd]
-            upd = serves_s & (d < best_s[cand])
-            best_s[cand[upd]], near_s[cand[upd]] = d[upd], gi[upd]
-
-        # Pass 1: each point searches the part nearest to it that serves both variants (tight first bounds).
-        strict_gap2 = np.where(self._serves_strict_table, gap2, np.inf)
-        first = np.argmin(strict_gap2, axis=0)
-        for p in range(len(parts)):
-            cand = np.flatnonzero(first == p)
-            if cand.size:
-                search(p, cand, bounded=False)
-        # Pass 2: every other part, for the points whose box distance can still beat their best.
-        for p in range(len(parts)):
-            bound = np.where(self._serves_strict[parts[p]], best_s, best)
-            cand = np.flatnonzero((first != p) & (gap2[p] < (bound * bound) * (1.0 + 1e-4)))
-            if cand.size:
-                search(p, cand, bounded=True)
+        near = np.empty(q.shape[0], np.int64)
+        near_s = np.empty(q.shape[0], np.int64)
+        for g, (strict_ref, junction_ref) in enumerate(zip(self._strict_reference, self._junction_reference)):
+            a, b = self._query_slices[g], self._query_slices[g + 1]
+            d_s, i_s = nearest(verts[strict_ref], q[a:b])
+            n_s = np.where(i_s >= 0, strict_ref[np.maximum(i_s, 0)], -1)
+            near[a:b] = near_s[a:b] = n_s
+            if junction_ref.size == 0:
+                continue
+            # Only points whose distance to the junction's bounding box does not exceed their strict nearest's
+            # can have a junction vertex at least as near (the box test is exact: no rounding can reverse it
+            # by more than the margin).
+            junction = verts[junction_ref]
+            gap = np.maximum(np.maximum(junction.min(axis=0) - q[a:b], q[a:b] - junction.max(axis=0)), 0.0)
+            maybe = np.flatnonzero(np.sqrt(np.einsum("nd,nd->n", gap, gap)) * (1.0 - 1e-9) <= d_s)
+            d_j, i_j = nearest(junction, q[a + maybe])
+            n_j = junction_ref[i_j]
+            junction_first = (d_j < d_s[maybe]) | ((d_j == d_s[maybe]) & (n_j < n_s[maybe]))
+            near[a + maybe[junction_first]] = n_j[junction_first]
         pen = np.einsum("nd,nd->n", verts[near] - q, normals[near]) > 0
         safe = np.maximum(near_s, 0)
         pen_s = (np.einsum("nd,nd->n", verts[safe] - q, normals[safe]) > 0) & (near_s >= 0)

@@ -26,17 +26,19 @@ def _evaluator(character, mapping):
 
 
 def report_metrics(ctx: ReportContext) -> dict:
-    """``metrics.init`` and ``metrics.final`` of a retargeting (target must have a mesh); ``ctx.metrics ==
-    "fast"`` leaves out the mesh metrics (the Pen family)."""
+    """``metrics.init`` and ``metrics.final`` of a retargeting (target must have a mesh), and the seconds the
+    Pen metric took of them (``metrics_timings_s.pen``); ``ctx.metrics == "fast"`` leaves out the mesh
+    metrics (the Pen family)."""
     target = ctx.pair.target
     if target.character is None:
         return {"metrics": None}
     evaluator = _evaluator(target.character, target.mapping)
     source = (ctx.pair.source.skeleton, ctx.pair.source.mapping, ctx.source_motion)
     mesh = ctx.metrics != "fast"
+    pen_s0 = evaluator.pen_seconds
     init = evaluator.evaluate(ctx.init_motion, source, mesh=mesh)
     final = init if ctx.final_motion is ctx.init_motion else evaluator.evaluate(ctx.final_motion, source, mesh=mesh)
-    return {"metrics": {"init": init, "final": dict(final)}}
+    return {"metrics": {"init": init, "final": dict(final)}, "metrics_timings_s": {"pen": evaluator.pen_seconds - pen_s0}}
 
 
 def batch_summary(rows: list[dict]) -> str:

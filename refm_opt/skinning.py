@@ -24,6 +24,24 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return out
 
 
+def welded(vertices: np.ndarray) -> np.ndarray:
+    """(V,) index of the first vertex at exactly the same position as each vertex of ``vertices`` (V, 3).
+
+    Exporters split a smooth surface's vertices along UV seams and hard-edge cuts (a third of the vertices of
+    some production characters): by index the mesh then has open borders and half normals there, by position
+    it is closed.
+    """
+    _, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+    return first[inverse.ravel()]
+
+
+def welded_vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``vertex_normals`` (V, 3) of the mesh welded by position (``welded``): vertices at one position share
+    the normal of every face around it."""
+    weld = welded(vertices)
+    return vertex_normals(vertices, weld[faces])[weld]
+
+
 _WEIGHT_MATRICES: "weakref.WeakKeyDictionary[Character, np.ndarray]" = weakref.WeakKeyDictionary()
 DENSE_WEIGHTS_MAX = 20_000_000  # V x J entries kept dense (BLAS is far faster than sparse here)
 

@@ -141,6 +141,7 @@ def run_item(item: BatchItem, folder: Path, settings: BatchSettings, config_hash
         timings = report.get("timings_s", {})
         row.update(ok=True, output=str(output), frames=report.get("frames"), fps=report.get("fps"),
                    time_s=time.perf_counter() - t0, metrics_s=timings.get("metrics", 0.0),
+                   pen_metric_s=(report.get("metrics_timings_s") or {}).get("pen", 0.0),
                    write_s=time.perf_counter() - t_write)
         final = (report.get("metrics") or {}).get("final") or {}
         row.update({k: final.get(k) for k in ("pen_limb", "pen_strict", "pen", "curv", "sem_sim", "foot_skate")})

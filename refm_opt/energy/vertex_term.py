@@ -9,7 +9,8 @@ group uses those outside the group and its junction part (as in the strict
 metric).
 
 Per frame and query vertex ``q`` with nearest reference vertex ``r`` (posed
-by LBS, outward normal ``n_r``): depth ``d = (r - q) . n_r`` and
+by LBS, outward normal ``n_r``, of the rest mesh welded by position as in the metric): depth
+``d = (r - q) . n_r`` and
 ``E_pen = mean_{t, q} max(0, d) / h`` with ``h`` the character height: the
 mean penetration depth as a fraction of the height (unit free). Correspondences are found numerically for the motion being
 evaluated (so every line-search candidate gets an exact value); the
@@ -30,7 +31,7 @@ from refm_opt.energy.pen_protocol import InlineEvaluation
 from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character
-from refm_opt.skinning import BlendSkinner, dense_weight_rows, vertex_normals
+from refm_opt.skinning import BlendSkinner, dense_weight_rows, welded_vertex_normals
 
 SLOTS_KEPT = 4  # the line search's three candidates and the current point
 
@@ -72,7 +73,7 @@ class VertexPenetrationTerm(InlineEvaluation):
         self.query_group = np.concatenate(groups)
         self.references = refs  # per group index
         self.all_ids = np.unique(np.concatenate([self.query] + refs))
-        self.rest_normals = vertex_normals(character.vertices, character.faces)
+        self.rest_normals = welded_vertex_normals(character.vertices, character.faces)  # as the Pen metric
         self._sample_skinner = BlendSkinner(character, vertex_ids=self.all_ids)
         self._skinner = BlendSkinner(character, self.rest_normals)
         self.weights = dense_weight_rows(character, self.all_ids)  # (S, J)

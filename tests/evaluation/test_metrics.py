@@ -63,6 +63,39 @@ def test_fast_matches_naive(demo_target, rng):
     np.testing.assert_allclose(metric2.evaluate_world(pos, wrot).per_frame, naive, atol=1e-12)
 
 
+def _split_along_a_seam(ch: Character, move: np.ndarray) -> Character:
+    """``ch`` with the faces ``move`` (F,) bool given copies of their vertices (a UV seam where they meet the
+    others): the same surface, by position."""
+    used_by_moved = np.unique(ch.faces[move])
+    copy_of = np.full(ch.num_vertices, -1)
+    copy_of[used_by_moved] = ch.num_vertices + np.arange(used_by_moved.size)
+    faces = ch.faces.copy()
+    faces[move] = copy_of[ch.faces[move]]
+    stack = lambda a: np.concatenate([a, a[used_by_moved]])  # noqa: E731
+    return Character(ch.name, ch.skeleton, stack(ch.vertices), faces, stack(ch.skin_joints), stack(ch.skin_weights))
+
+
+def test_a_seam_through_the_reference_surface_changes_no_pen_figure(demo_target, demo_clip):
+    """Vertices split along a UV seam are one surface: same normals, no open border (strict Pen used to skip
+    every hit there)."""
+    from refm_opt.body_regions import PARTS, body_regions
+    from refm_opt.pipeline import RetargetOptions, retarget
+
+    ch, m = demo_target.character, map_rig(demo_target.skeleton)
+    torso = body_regions(ch, m).parts == PARTS.index("torso")  # a reference part of every query group, never queried
+    centre = ch.vertices[ch.faces].mean(axis=1)
+    move = np.all(torso[ch.faces], axis=1) & (centre[:, 0] > np.median(centre[:, 0]))
+    cut = _split_along_a_seam(ch, move)
+    assert cut.num_vertices > ch.num_vertices + 50
+    motion = retarget(demo_clip, demo_target, RetargetOptions(frames="0:24")).motion
+    whole = PenetrationMetric(ch, m, workers=1).evaluate(motion)
+    seamed = PenetrationMetric(cut, m, workers=1).evaluate(motion)
+    assert whole.pen_strict > 0  # the cut can change something
+    for got, want in ((seamed.per_frame, whole.per_frame), (seamed.per_frame_strict, whole.per_frame_strict),
+                      (seamed.per_frame_limb, whole.per_frame_limb)):
+        np.testing.assert_array_equal(got, want)
+
+
 def test_character_rest_pose_floor(demo_target):
     metric = PenetrationMetric(demo_target.character, map_rig(demo_target.skeleton))
     pen, strict, _ = metric.rest_floor()

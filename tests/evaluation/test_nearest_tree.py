@@ -1,0 +1,57 @@
+"""The Pen metric's kd-trees: exact nearest neighbours, and a process that used them can still fork workers."""
+
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from evaluation.nearest_tree import nearest
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e3])
+def test_matches_float64_brute_force_far_from_the_origin(offset):
+    rng = np.random.default_rng(7)
+    points = rng.normal(size=(3000, 3)) * 0.4 + offset
+    queries = rng.normal(size=(500, 3)) * 0.4 + offset
+    distance, index = nearest(points, queries)
+    d = np.linalg.norm(queries[:, None] - points[None], axis=2)
+    np.testing.assert_array_equal(index, np.argmin(d, axis=1))
+    np.testing.assert_allclose(distance, d.min(axis=1), rtol=1e-12)
+
+
+def test_an_empty_reference_set_gives_no_neighbour():
+    distance, index = nearest(np.zeros((0, 3)), np.ones((4, 3)))
+    assert np.all(np.isinf(distance)) and np.all(index == -1)
+
+
+def test_a_process_that_queried_trees_still_forks_workers_that_query():
+    """pykdtree's OpenMP team is pinned to one thread: with several, a forked child that queries hangs."""
+    script = textwrap.dedent("""
+        import multiprocessing, numpy as np
+        from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+        from threadpoolctl import threadpool_info
+        from evaluation.nearest_tree import nearest
+
+        def child(seed):
+            rng = np.random.default_rng(seed)
+            return float(nearest(rng.random((20000, 3)), rng.random((20000, 3)))[0].sum())
+
+        def query_then_fork():
+            child(0)  # this thread queries first, then forks workers that query
+            own = [i for i in threadpool_info() if "pykdtree" in i["filepath"]]
+            assert all(i["num_threads"] == 1 for i in own), own
+            with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
+                assert list(pool.map(child, [1, 2])) == [child(1), child(2)]
+
+        if __name__ == "__main__":
+            query_then_fork()
+            with ThreadPoolExecutor(1) as server:  # another thread, as the viewer's server
+                server.submit(query_then_fork).result()
+            print("ok")
+    """)
+    if not sys.platform.startswith("linux"):
+        pytest.skip("fork is only used on Linux")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
