@@ -206,8 +206,7 @@ class PenetrationMetric:
             if junction_ref.size == 0:
                 continue
             # Only points whose distance to the junction's bounding box does not exceed their strict nearest's
-            # can have a junction vertex at least as near (the box test is exact: no rounding can reverse it
-            # by more than the margin).
+            # can have a junction vertex at least as near (the 1e-9 margin covers the box distance's rounding).
             junction = verts[junction_ref]
             gap = np.maximum(np.maximum(junction.min(axis=0) - q[a:b], q[a:b] - junction.max(axis=0)), 0.0)
             maybe = np.flatnonzero(np.sqrt(np.einsum("nd,nd->n", gap, gap)) * (1.0 - 1e-9) <= d_s)
@@ -215,7 +214,7 @@ class PenetrationMetric:
             n_j = junction_ref[i_j]
             junction_first = (d_j < d_s[maybe]) | ((d_j == d_s[maybe]) & (n_j < n_s[maybe]))
             near[a + maybe[junction_first]] = n_j[junction_first]
-        pen = np.einsum("nd,nd->n", verts[near] - q, normals[near]) > 0
+        pen = (np.einsum("nd,nd->n", verts[near] - q, normals[near]) > 0) & (near >= 0)  # -1: no reference at all
         safe = np.maximum(near_s, 0)
         pen_s = (np.einsum("nd,nd->n", verts[safe] - q, normals[safe]) > 0) & (near_s >= 0)
         pen_s &= self._strict_query & ~self._borders[self.query_group_index, safe]

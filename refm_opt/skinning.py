@@ -27,9 +27,9 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def welded(vertices: np.ndarray) -> np.ndarray:
     """(V,) index of the first vertex at exactly the same position as each vertex of ``vertices`` (V, 3).
 
-    Exporters split a smooth surface's vertices along UV seams and hard-edge cuts (a third of the vertices of
-    some production characters): by index the mesh then has open borders and half normals there, by position
-    it is closed.
+    Exporters split a smooth surface's vertices along UV seams and hard edges (one in seven of the Quaternius
+    characters' vertices): by index the mesh then has open borders and half normals there, by position it is
+    closed.
     """
     _, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
     return first[inverse.ravel()]
