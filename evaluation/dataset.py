@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from evaluation.metrics import MotionEvaluator
 from evaluation.motion_metrics import curvature, foot_skating, foot_skating_weighted
+from refm_opt.config import RetargetConfig
 from refm_opt.io.atomic import atomic_write_text
 from refm_opt.errors import InputError
 from refm_opt.io.loaders import load_clip, load_target
@@ -50,19 +51,23 @@ class Pair:
         return (self.source, self.target, self.method)
 
 
-def retarget_pair(clip, target, method: str, fps: float | None, max_frames: int | None):
-    """``retarget`` of one pair with the run's frame selection: resampled to ``fps``, the first ``max_frames``."""
+def retarget_pair(clip, target, method: str, fps: float | None, max_frames: int | None,
+                  config: RetargetConfig | None = None):
+    """``retarget`` of one pair with the run's frame selection (resampled to ``fps``, the first ``max_frames``)
+    and settings ``config`` (default: the defaults)."""
     frames = None
     if max_frames:
         rate = fps or clip.motion.fps
         frames = f"0:{int(np.floor((max_frames - 1) * clip.motion.fps / rate + 1e-6)) + 1}"
-    return retarget(clip, target, method_options(method, frames, fps))
+    return retarget(clip, target, method_options(method, frames, fps, config))
 
 
-def run_pairs(pairs: list[Pair], out_path: str | Path, fps: float | None = None, max_frames: int | None = None) -> list[dict]:
+def run_pairs(pairs: list[Pair], out_path: str | Path, fps: float | None = None, max_frames: int | None = None,
+              config: RetargetConfig | None = None) -> list[dict]:
     """Run every pair not yet in ``out_path`` (JSON lines), appending as it goes; returns all rows.
 
-    Clips are resampled to ``fps`` (default: their own) and cut to their first ``max_frames`` frames at that rate.
+    Clips are resampled to ``fps`` (default: their own) and cut to their first ``max_frames`` frames at that rate;
+    ``config``: the retargeting settings (default: the defaults).
     """
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
@@ -85,7 +90,7 @@ def run_pairs(pairs: list[Pair], out_path: str | Path, fps: float | None = None,
                     clips.clear()
                     clips[pair.source] = load_clip(pair.source)
                 clip = clips[pair.source]
-                result = retarget_pair(clip, tgt, pair.method, fps, max_frames)
+                result = retarget_pair(clip, tgt, pair.method, fps, max_frames, config)
                 row["time_s"] = time.perf_counter() - t0
                 if evaluator is None:
                     evaluator = MotionEvaluator(tgt.character, result.pair.target.mapping)
@@ -110,7 +115,7 @@ JOINT_METRICS = {
 
 
 def refresh_rows(out_path: str | Path, names: list[str], fps: float | None = None,
-                 max_frames: int | None = None) -> list[dict]:
+                 max_frames: int | None = None, config: RetargetConfig | None = None) -> list[dict]:
     """Recompute the joint-space metrics ``names`` (``JOINT_METRICS``) of every measured row of ``out_path``.
 
     For a metric whose definition changed: each pair is retargeted again as ``run_pairs`` did (same
@@ -132,7 +137,7 @@ def refresh_rows(out_path: str | Path, names: list[str], fps: float | None = Non
         if row["source"] not in clips:
             clips.clear()
             clips[row["source"]] = load_clip(row["source"])
-        result = retarget_pair(clips[row["source"]], tgt, row["method"], fps, max_frames)
+        result = retarget_pair(clips[row["source"]], tgt, row["method"], fps, max_frames, config)
         src = result.pair.source
         for name in names:
             row[name] = JOINT_METRICS[name](tgt.skeleton, result.pair.target.mapping, result.motion, floor,

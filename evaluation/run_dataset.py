@@ -3,10 +3,14 @@
 Writes ``DIR/results.jsonl`` (one line per pair, resumable), ``DIR/tables.md``
 (means per method, per character, per clip subset; paired deltas against the
 baseline with 95% cluster-bootstrap intervals over characters) and prints the
-same. Usage::
+same. ``--config FILE`` runs every pair with the settings of a ``refm retarget
+--config`` TOML file (energy weights, solver, E_pen sampling...); the folder
+records them in ``DIR/config.json`` and refuses to resume with other ones.
+Usage::
 
     python -m evaluation.run_dataset -o DIR [--methods copy[,copy+direct[,copy+direct@all]]] [--baseline copy]
-        [--max-frames 120] [--fps 30] [--clips N] [--quaternius] [--refresh foot_skate] [--data DIR]
+        [--max-frames 120] [--fps 30] [--clips N] [--quaternius] [--refresh foot_skate] [--config FILE]
+        [--data DIR]
 """
 
 from __future__ import annotations
@@ -15,11 +19,33 @@ import argparse
 import json
 from pathlib import Path
 
+from refm_opt.config import RetargetConfig
 from refm_opt.data_paths import ensure_character_files, shared_clips, shared_data, spread
+from refm_opt.errors import InputError
+from refm_opt.io.atomic import atomic_write_text
+from refm_opt.io.config_file import read_retarget_config
 from evaluation.dataset import Pair, deltas_table, paired_deltas, refresh_rows, run_pairs, summary_table
 from evaluation.script import run_script
 
 DELTA_METRICS = ("pen_limb", "pen_strict", "pen", "curv", "foot_skate", "foot_skate_weighted", "floor_pen", "sem_sim")
+
+
+def record_config(out: Path, config: RetargetConfig) -> None:
+    """Write ``out/config.json`` (``config.report()``), or check it against the one there; a folder with results
+    and no such file holds default settings. A mismatch is an error naming the file: its rows would be
+    resumed, not rerun, under settings they were not measured with."""
+    path = out / "config.json"
+    report = json.loads(json.dumps(config.report()))
+    if path.is_file():
+        recorded = json.loads(path.read_text())
+    elif (out / "results.jsonl").is_file():
+        recorded = json.loads(json.dumps(RetargetConfig().report()))
+    else:
+        recorded = report
+    if recorded != report:
+        raise InputError("this folder holds results of other settings; use another -o or the same --config", path)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(report, indent=2) + "\n")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -34,16 +60,20 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--quaternius", action="store_true", help="also the two Quaternius characters")
     ap.add_argument("--refresh", help="comma-separated joint-space metrics (curv, foot_skate, foot_skate_weighted) to "
                                       "recompute for the rows already in DIR, after their definition changed")
+    ap.add_argument("--config", metavar="FILE", help="retargeting settings (TOML, as refm retarget --config)")
     args = ap.parse_args(argv)
     data = shared_data(args.data)
     out = Path(args.output)
+    config = RetargetConfig() if args.config is None else read_retarget_config(args.config)
+    record_config(out, config)
     chars = ensure_character_files(data, out / "characters", presets_only=not args.quaternius)
     # Clip-major order: run_pairs reads each clip once.
     pairs = [Pair(str(c), name, str(path), method, c.parent.name)
              for c in spread(shared_clips(data), args.clips) for name, path in chars.items() for method in args.methods.split(",")]
     if args.refresh:
-        refresh_rows(out / "results.jsonl", args.refresh.split(","), fps=args.fps, max_frames=args.max_frames)
-    rows = run_pairs(pairs, out / "results.jsonl", fps=args.fps, max_frames=args.max_frames)
+        refresh_rows(out / "results.jsonl", args.refresh.split(","), fps=args.fps, max_frames=args.max_frames,
+                     config=config)
+    rows = run_pairs(pairs, out / "results.jsonl", fps=args.fps, max_frames=args.max_frames, config=config)
     sections = [("Mean per method", summary_table(rows, "method")),
                 ("Mean per character", summary_table(rows, "target/method")),
                 ("Mean per clip subset", summary_table(rows, "group/method"))]

@@ -45,3 +45,30 @@ def test_unknown_mask_is_a_failed_row(tmp_path, demo_paths):
     clip, target = (str(p) for p in demo_paths[:2])
     rows = run_pairs([Pair(clip, "average", target, "copy+direct@arms")], tmp_path / "r.jsonl", fps=30.0, max_frames=8)
     assert not rows[0]["ok"] and "mask" in rows[0]["error"]
+
+
+def test_a_run_uses_its_config_and_a_folder_keeps_to_one(tmp_path, demo_paths, monkeypatch):
+    from dataclasses import replace
+
+    import evaluation.dataset as dataset
+    from evaluation.run_dataset import record_config
+    from refm_opt.config import RetargetConfig
+
+    config = RetargetConfig()
+    config = replace(config, refine=replace(config.refine, pen=replace(config.refine.pen, rate=20.0)))
+    seen = []
+    real = dataset.retarget
+    monkeypatch.setattr(dataset, "retarget", lambda clip, target, options: seen.append(options) or real(clip, target, options))
+    clip, target = (str(p) for p in demo_paths[:2])
+    rows = run_pairs([Pair(clip, "average", target, "copy")], tmp_path / "results.jsonl", fps=30.0, max_frames=8,
+                     config=config)
+    assert rows[0]["ok"] and seen[0].config.refine.pen.rate == 20.0
+
+    record_config(tmp_path / "run", config)
+    record_config(tmp_path / "run", config)  # the same settings resume
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["refine"]["pen"]["rate"] == 20.0
+    with pytest.raises(InputError, match="config.json"):
+        record_config(tmp_path / "run", RetargetConfig())
+    with pytest.raises(InputError, match="other settings"):  # results without config.json hold the defaults
+        record_config(tmp_path, config)
+    record_config(tmp_path, RetargetConfig())
