@@ -1,15 +1,15 @@
 """Exact nearest-neighbour trees for the Pen metric: pykdtree, with its OpenMP team pinned to one thread.
 
-On the metric's frames (10^4 points per tree) pykdtree builds a tree 2-5x and
-answers a query about 1.7x faster than scipy's ``cKDTree``, with the same
-exact nearest neighbours in float64, and it releases the GIL, so the metric
-shares a clip's frames between threads. Its queries run on an OpenMP team,
-and a process that has started a team of several threads cannot fork safely:
-a forked child that queries a tree hangs in libgomp, and the toolkit forks
-workers (E_pen's term worker, evaluation pools). So before every query the
-team of pykdtree's own OpenMP library (not torch's) is set to one thread for
-the calling thread (a viewer's server thread computes Pen too); the metric's
-worker processes do the sharing.
+On the metric's frames (the torso's 1,100 and the head's 4,146 points of a
+13,380-vertex preset) pykdtree builds a tree 2.4-4.9x and answers the queries
+1.6-2.0x faster than scipy's ``cKDTree``, with the same exact nearest
+neighbours in float64. Its queries run on an OpenMP team, and a thread that
+has started a team of several threads cannot fork safely: a forked child
+that queries a tree hangs in libgomp, and the toolkit forks workers (the Pen
+metric's own, E_pen's term worker, evaluation pools). So before every query
+the team of pykdtree's own OpenMP library (not torch's) is set to one thread
+for the calling thread (a viewer's server thread computes Pen too); the
+metric's forked workers do the sharing.
 """
 
 from __future__ import annotations

@@ -144,11 +144,11 @@ class PenetrationMetric:
         self.mapping = mapping
         self.config = config
         self.regions: BodyRegions = body_regions(character, mapping)
-        self.rest_normals = welded_vertex_normals(character.vertices, character.faces)
+        weld = welded(character.vertices)
+        self.rest_normals = welded_vertex_normals(character.vertices, character.faces, weld)
         self.skinner = BlendSkinner(character, self.rest_normals)
         used = np.zeros(character.num_vertices, bool)
         used[character.faces.ravel()] = True
-        weld = welded(character.vertices)
         self.groups: dict[str, GroupSets] = {}
         rest = character.vertices
         self.part_index = [np.flatnonzero((self.regions.parts == k) & used) for k in range(len(PARTS))]

@@ -35,13 +35,12 @@ def record_config(out: Path, config: RetargetConfig) -> None:
     and no such file holds default settings. A mismatch is an error naming the file: its rows would be
     resumed, not rerun, under settings they were not measured with."""
     path = out / "config.json"
-    report = json.loads(json.dumps(config.report()))
+    as_json = lambda c: json.loads(json.dumps(c.report()))  # noqa: E731 - tuples as JSON reads them back
+    report = as_json(config)
     if path.is_file():
         recorded = json.loads(path.read_text())
-    elif (out / "results.jsonl").is_file():
-        recorded = json.loads(json.dumps(RetargetConfig().report()))
     else:
-        recorded = report
+        recorded = as_json(RetargetConfig()) if (out / "results.jsonl").is_file() else report
     if recorded != report:
         raise InputError("this folder holds results of other settings; use another -o or the same --config", path)
     out.mkdir(parents=True, exist_ok=True)

@@ -35,10 +35,10 @@ def welded(vertices: np.ndarray) -> np.ndarray:
     return first[inverse.ravel()]
 
 
-def welded_vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """``vertex_normals`` (V, 3) of the mesh welded by position (``welded``): vertices at one position share
-    the normal of every face around it."""
-    weld = welded(vertices)
+def welded_vertex_normals(vertices: np.ndarray, faces: np.ndarray, weld: np.ndarray | None = None) -> np.ndarray:
+    """``vertex_normals`` (V, 3) of the mesh welded by position: vertices at one position share the normal of
+    every face around it. ``weld``: ``welded(vertices)`` when the caller has it already."""
+    weld = welded(vertices) if weld is None else weld
     return vertex_normals(vertices, weld[faces])[weld]
 
 
