@@ -6,15 +6,20 @@ On the metric's frames (the torso's 1,100 and the head's 4,146 points of a
 neighbours in float64. Its queries run on an OpenMP team, and a thread that
 has started a team of several threads cannot fork safely: a forked child
 that queries a tree hangs in libgomp, and the toolkit forks workers (the Pen
-metric's own, E_pen's term worker, evaluation pools). So before every query
-the team of pykdtree's own OpenMP library (not torch's) is set to one thread
-for the calling thread (a viewer's server thread computes Pen too); the
-metric's forked workers do the sharing.
+metric's own, E_pen's term worker, evaluation pools). So every query runs
+with the OpenMP team it lands in set to one thread for the calling thread,
+and the thread's setting is given back after (a viewer's server thread
+computes Pen too). That team is often torch's: torch loads its ``libgomp``
+into the global symbol scope, and pykdtree's OpenMP calls then bind to it,
+not to pykdtree's own copy; a process whose torch had run a parallel region
+hung its forked Pen workers until this was handled. The metric's forked
+workers do the sharing.
 """
 
 from __future__ import annotations
 
 import ctypes
+from contextlib import contextmanager
 
 import numpy as np
 from pykdtree.kdtree import KDTree
@@ -23,22 +28,43 @@ from threadpoolctl import ThreadpoolController
 LEAF_SIZE = 16  # points per leaf: the fastest build plus query on 10^4-point frames (8 to 32 within 15%)
 
 
-def _own_openmp_setters() -> list:
-    """``omp_set_num_threads`` of pykdtree's own OpenMP libraries, found by their paths (none where the build
-    has no OpenMP of its own)."""
+_GLOBAL_SCOPE = ctypes.CDLL(None)  # symbols looked up here as the dynamic linker binds pykdtree's OpenMP calls
+
+
+def _own_openmp_libraries() -> list:
+    """pykdtree's own OpenMP libraries, found by their paths (none where the build has no OpenMP of its own)."""
     paths = [lib["filepath"] for lib in ThreadpoolController().info()
              if lib["user_api"] == "openmp" and "pykdtree" in lib["filepath"]]
-    return [ctypes.CDLL(path).omp_set_num_threads for path in paths]
+    return [ctypes.CDLL(path) for path in paths]
 
 
-_SET_NUM_THREADS = _own_openmp_setters()
+_OWN_OPENMP = _own_openmp_libraries()
 
 
-def _one_thread() -> None:
-    """Pin pykdtree's OpenMP team to one thread for the calling thread (OpenMP keeps the setting per thread,
-    so every thread that queries sets it; a microsecond)."""
-    for set_num_threads in _SET_NUM_THREADS:
+def _openmp_in_use() -> list:
+    """The OpenMP libraries pykdtree's calls can land in: one loaded into the global scope first (torch loads its
+    ``libgomp`` with ``RTLD_GLOBAL``, and pykdtree's ``GOMP_*`` calls then bind to it, not to pykdtree's own
+    copy), looked up at each call since it may be loaded after this module, and pykdtree's own."""
+    try:
+        found = [(_GLOBAL_SCOPE["omp_get_max_threads"], _GLOBAL_SCOPE["omp_set_num_threads"])]
+    except AttributeError:  # no OpenMP in the global scope
+        found = []
+    return found + [(lib.omp_get_max_threads, lib.omp_set_num_threads) for lib in _OWN_OPENMP]
+
+
+@contextmanager
+def _one_thread():
+    """Run pykdtree's OpenMP team on one thread for the calling thread, and give the thread its setting back
+    after (OpenMP keeps the setting per thread, and torch's own team may be the one pykdtree uses)."""
+    libraries = _openmp_in_use()
+    before = [get() for get, _ in libraries]
+    for _, set_num_threads in libraries:
         set_num_threads(1)
+    try:
+        yield
+    finally:
+        for (_, set_num_threads), n in zip(libraries, before):
+            set_num_threads(n)
 
 
 def nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -46,7 +72,7 @@ def nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np.nda
     float64, exact (the first found of exact ties); ``(inf, -1)`` everywhere when ``points`` is empty."""
     if points.shape[0] == 0:
         return np.full(queries.shape[0], np.inf), np.full(queries.shape[0], -1, np.int64)
-    _one_thread()
-    tree = KDTree(np.ascontiguousarray(points, dtype=np.float64), leafsize=LEAF_SIZE)
-    distance, index = tree.query(np.ascontiguousarray(queries, dtype=np.float64), k=1)
+    with _one_thread():
+        tree = KDTree(np.ascontiguousarray(points, dtype=np.float64), leafsize=LEAF_SIZE)
+        distance, index = tree.query(np.ascontiguousarray(queries, dtype=np.float64), k=1)
     return distance, index.astype(np.int64)

@@ -26,12 +26,18 @@ def test_an_empty_reference_set_gives_no_neighbour():
     assert np.all(np.isinf(distance)) and np.all(index == -1)
 
 
-def test_a_process_that_queried_trees_still_forks_workers_that_query():
-    """pykdtree's OpenMP team is pinned to one thread: with several, a forked child that queries hangs."""
+@pytest.mark.parametrize("torch_first", [False, True])
+def test_a_process_that_queried_trees_still_forks_workers_that_query(torch_first):
+    """Queries run on a one-thread OpenMP team: with several, a forked child that queries hangs. With torch
+    imported first, pykdtree's OpenMP calls land in torch's libgomp (loaded into the global scope), whose team
+    torch has used; its thread setting is given back after each query."""
     script = textwrap.dedent("""
-        import multiprocessing, numpy as np
+        import multiprocessing, sys, numpy as np
         from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
-        from threadpoolctl import threadpool_info
+        if sys.argv[1] == "torch":
+            import torch
+            torch.set_num_threads(2)
+            float((torch.randn(4_000_000) * 2 + 1).sum())  # a parallel region on torch's OpenMP team
         from evaluation.nearest_tree import nearest
 
         def child(seed):
@@ -40,18 +46,19 @@ def test_a_process_that_queried_trees_still_forks_workers_that_query():
 
         def query_then_fork():
             child(0)  # this thread queries first, then forks workers that query
-            own = [i for i in threadpool_info() if "pykdtree" in i["filepath"]]
-            assert all(i["num_threads"] == 1 for i in own), own
             with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
                 assert list(pool.map(child, [1, 2])) == [child(1), child(2)]
 
         if __name__ == "__main__":
             query_then_fork()
+            if sys.argv[1] == "torch":
+                assert torch.get_num_threads() == 2, torch.get_num_threads()
             with ThreadPoolExecutor(1) as server:  # another thread, as the viewer's server
                 server.submit(query_then_fork).result()
             print("ok")
     """)
     if not sys.platform.startswith("linux"):
         pytest.skip("fork is only used on Linux")
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    done = subprocess.run([sys.executable, "-c", script, "torch" if torch_first else "plain"], capture_output=True,
+                          text=True, timeout=60)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
