@@ -12,7 +12,7 @@ solves that took none, and, with
 on the first N pairs. Usage::
 
     python -m evaluation.bench_solver [--data DIR] [--clips 8] [--presets average,heavy] [--frames 60]
-        [--formulations vertices,spheres] [--sem on,off] [--mask core22_limbs] [--converged 2]
+        [--formulations vertices,spheres] [--sem on,off] [--mask limbs_head] [--converged 2]
         [--solvers quasi-newton,adaptive,smoothed,report] [--pen-rate 10]
 """
 
@@ -31,6 +31,7 @@ from tqdm import tqdm
 from refm_opt.data_paths import ensure_character_files, shared_clips, shared_data, spread
 from evaluation.metrics import MotionEvaluator
 from refm_opt.energy.config import EnergyConfig, PenConfig
+from refm_opt.energy.problem import DEFAULT_MASK
 from refm_opt.io.loaders import load_clip, load_target
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.energy.pen_terms import pen_term_for
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--init", default="copy")
     ap.add_argument("--formulations", default="vertices,spheres")
     ap.add_argument("--sem", default="on,off", help="E_sem on, off or both (on,off)")
-    ap.add_argument("--mask", default="core22_limbs")
+    ap.add_argument("--mask", default=DEFAULT_MASK)
     ap.add_argument("--pen-rate", type=float, default=PenConfig.rate, help="frames per second E_pen samples")
     ap.add_argument("--solvers", default=DEFAULT_SOLVER,
                     help="solver presets (refine_direct.SOLVER_PRESETS), comma-separated; default: the shipped one")

@@ -127,8 +127,8 @@ def reachable_shares(counts: dict[tuple[str, str], int]) -> dict[str, float]:
     """Shares of a method's standard-Pen hits (``totals``) in reach of a refinement, from the strictest reading to the widest.
 
     ``other``: the hits strict Pen keeps; ``other_border``: with the open-border hits; ``limbs_far``: every
-    far-band hit of the arms and legs, all that a refinement of the default mask (``core22_limbs``: the neck and
-    head stay as they are) could remove; ``far_but_head_junction``: every far-band hit except the head's on the
+    far-band hit of the arms and legs, all that a refinement of the limbs-only mask (``core22_limbs``: the neck
+    and head stay as they are) could remove; ``far_but_head_junction``: every far-band hit except the head's on the
     neck skin (whose count follows the head's pitch, not contact).
     """
     whole = max(sum(counts.values()), 1)

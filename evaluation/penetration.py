@@ -63,7 +63,7 @@ from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.processes import fork_available
 from refm_opt.progress import progress_bar
 from refm_opt.skeleton import Character, Motion
-from refm_opt.skinning import BlendSkinner, skin_with_normals, welded, welded_vertex_normals
+from refm_opt.skinning import BlendSkinner, open_border, skin_with_normals, welded, welded_vertex_normals
 
 from evaluation.nearest_tree import nearest
 
@@ -114,19 +114,6 @@ class PenResult:
                 "rest_pen_limb": self.rest_pen_limb, "rest_pen_strict": self.rest_pen_strict, "rest_pen": self.rest_pen}
 
 
-def _open_border(faces: np.ndarray, keep: np.ndarray, weld: np.ndarray) -> np.ndarray:
-    """(V,) bool: vertices on edges used by exactly one of the faces whose vertices are all in ``keep``, on the
-    mesh welded by position (``weld``: ``skinning.welded``), so that UV seams are not borders."""
-    f = weld[faces[np.all(keep[faces], axis=1)]]
-    border = np.zeros(keep.shape[0], bool)
-    if f.size == 0:
-        return border
-    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    uniq, counts = np.unique(edges, axis=0, return_counts=True)
-    border[uniq[counts == 1].ravel()] = True
-    return border[weld]
-
-
 class PenetrationMetric:
     """Pen of motions on one character: regions, index sets and normals computed once.
 
@@ -163,7 +150,7 @@ class PenetrationMetric:
             junction = PARTS.index(GROUP_JUNCTION[g])
             parts = [k for k, idx in enumerate(self.part_index) if idx.size and not in_g[idx[0]]]
             strict_ref = used & ~in_g & (self.regions.parts != junction)
-            self.groups[g] = GroupSets(query, strict_q, parts, junction, _open_border(character.faces, strict_ref, weld))
+            self.groups[g] = GroupSets(query, strict_q, parts, junction, open_border(character.faces, strict_ref, weld))
         # Flat arrays over all groups' query points, in group order.
         sets = list(self.groups.values())
         self.query_ids = np.concatenate([s.query for s in sets])  # (N,) vertex id of every query point

@@ -58,8 +58,8 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
                         "time-smoothed gradient; quasi-newton: that with an L-BFGS memory; smoothed: the report's grid "
                         "of steps on that gradient; report: the grid on the raw gradient; overrides --config)")
     p.add_argument("--mask", choices=MASKS,
-                   help=f"--refine direct: the joints it may change (default {DirectConfig.mask}: arm and leg chains; "
-                        "overrides --config)")
+                   help=f"--refine direct: the joints it may change (default {DirectConfig.mask}: arm and leg chains, neck "
+                        "and head; overrides --config)")
     p.add_argument("--contact-hold", choices=("on", "off"),
                    help="--refine direct: hold each leg while the source's foot is on the floor, so the refinement "
                         "leaves the feet where the initialisation put them (default on; overrides --config)")

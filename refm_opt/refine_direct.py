@@ -69,7 +69,7 @@ from refm_opt import quaternion as quat
 from refm_opt.energy.config import EnergyConfig, PenConfig
 from refm_opt.energy.pen_terms import pen_term_for
 from refm_opt.contact_hold import LegFreedom, leg_freedom
-from refm_opt.energy.problem import MASKS, EnergyProblem
+from refm_opt.energy.problem import DEFAULT_MASK, MASKS, EnergyProblem
 from refm_opt.errors import InputError
 from refm_opt.plugins import registry
 from refm_opt.processes import exit_with_parent
@@ -105,7 +105,7 @@ class DirectConfig:
 
     energy: EnergyConfig = EnergyConfig()
     solver: SolverConfig = SOLVER_PRESETS[DEFAULT_SOLVER][1]
-    mask: str = "core22_limbs"
+    mask: str = DEFAULT_MASK
     pen: PenConfig = PenConfig()
     temporal_sigma_s: float = 10.0 / 60.0
     window_frames: int = 240

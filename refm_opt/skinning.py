@@ -42,6 +42,19 @@ def welded_vertex_normals(vertices: np.ndarray, faces: np.ndarray, weld: np.ndar
     return vertex_normals(vertices, weld[faces])[weld]
 
 
+def open_border(faces: np.ndarray, keep: np.ndarray, weld: np.ndarray) -> np.ndarray:
+    """(V,) bool: vertices on edges used by exactly one of the faces whose vertices are all in ``keep``, on the
+    mesh welded by position (``weld``: ``skinning.welded``), so that UV seams are not borders."""
+    f = weld[faces[np.all(keep[faces], axis=1)]]
+    border = np.zeros(keep.shape[0], bool)
+    if f.size == 0:
+        return border
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    border[uniq[counts == 1].ravel()] = True
+    return border[weld]
+
+
 _WEIGHT_MATRICES: "weakref.WeakKeyDictionary[Character, np.ndarray]" = weakref.WeakKeyDictionary()
 DENSE_WEIGHTS_MAX = 20_000_000  # V x J entries kept dense (BLAS is far faster than sparse here)
 

@@ -4,7 +4,7 @@ The same windows, solve rate, mask, contact hold, step set, K and accept/reject 
 ``--refine direct`` (``refine_direct.refine_direct`` with ``provider_for``); the field replaces the
 gradient, so no gradient is evaluated anywhere. The packaged field (``learned.shipped.shipped_field_path``)
 is used only when what it was trained to imitate matches this run: the semantic encoder's digest and the
-energy weights in its samples' manifest must be today's (``check_field``); otherwise the refinement is
+energy revision and weights in its samples' manifest must be today's (``check_field``); otherwise the refinement is
 refused with the reason.
 """
 
@@ -15,6 +15,7 @@ from dataclasses import asdict, replace
 from functools import lru_cache
 from pathlib import Path
 
+from refm_opt.energy.config import ENERGY_REVISION
 from refm_opt.errors import InputError
 from refm_opt.plugins import registry
 from refm_opt.refine_direct import DirectConfig, refine_direct
@@ -30,12 +31,17 @@ def load_field(path: str):
 
 
 def check_field(meta: dict, config: DirectConfig, where: Path) -> None:
-    """Refuse a field whose samples imitated another encoder or other energy weights than ``config``'s."""
+    """Refuse a field whose samples imitated another encoder, another energy revision (``ENERGY_REVISION``) or
+    other energy weights than ``config``'s."""
     manifest = meta.get("samples", {}).get("manifest", {})
     encoder = registry().versions.get("semantic_encoder")
     if manifest.get("encoder") != encoder:
         raise InputError("the refinement field was trained with another semantic encoder: retrain it "
                          "(refm train-field --install)", where)
+    if manifest.get("energy_revision") != ENERGY_REVISION:
+        raise InputError(f"the refinement field imitates energy revision {manifest.get('energy_revision')}, this "
+                         f"code's terms are revision {ENERGY_REVISION}: retrain it (refm train-field --install) or "
+                         "use --refine direct", where)
     trained = manifest.get("direct", {}).get("energy")
     if trained != json.loads(json.dumps(asdict(config.energy))):
         raise InputError(f"the refinement field imitates the energy weights {trained}, this run uses "

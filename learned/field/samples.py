@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from refm_opt.energy.config import ENERGY_REVISION
 from refm_opt.energy.pen_terms import pen_term_for
 from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_write_bytes, atomic_write_text
@@ -81,9 +82,10 @@ class SamplePair:
 
 
 def manifest_for(config: SampleConfig, direct: DirectConfig, encoder: str | None) -> dict:
-    """What a cache of samples pins: the sample settings, the energy and solver they imitate, the encoder."""
+    """What a cache of samples pins: the sample settings, the energy and solver they imitate (their settings and
+    ``ENERGY_REVISION``, the terms' definition), the encoder."""
     return {"sample": asdict(config), "direct": json.loads(json.dumps(asdict(direct), default=str)),
-            "encoder": encoder}
+            "encoder": encoder, "energy_revision": ENERGY_REVISION}
 
 
 def _target_direction(problem, rot, grad, provider, step: int, config: SampleConfig, normalise: str):

@@ -6,6 +6,11 @@ from dataclasses import dataclass, fields
 
 from refm_opt.errors import InputError
 
+# The definition of the energy's terms (not their weights), raised when one changes meaning: what was made to
+# imitate an earlier revision (the refinement field's samples) is then refused. 2: E_pen counts no pair whose
+# reference vertex lies on the open border of the group's reference surface, as the strict metric.
+ENERGY_REVISION = 2
+
 
 @dataclass(frozen=True)
 class EnergyConfig:

@@ -34,16 +34,22 @@ from refm_opt.skeleton import Motion, Skeleton
 UNITS = ("natural", "raw")
 PEN_DEPTH_UNIT = 0.01 / 1.7  # E_pen unit: 1 cm of mean depth on a 1.7 m character (fraction of height)
 SPINE_JOINTS = ("Spine", "Spine1", "Spine2", "Neck")
-MASKS = ("core22_limbs", "limbs_spine", "all")
+HEAD_JOINTS = ("Neck", "Head")
+MASKS = ("core22_limbs", "limbs_head", "limbs_spine", "all")
+MASK_EXTRA_JOINTS = {"core22_limbs": (), "limbs_head": HEAD_JOINTS, "limbs_spine": SPINE_JOINTS}
+# The default: the limb chains and the head, which alone can lift a chin out of the chest (8 clips x 8 presets,
+# ik -> ik+direct: strict Pen -70.0% against -61.8% with the limbs alone, Sem_sim gain and Curv the same).
+DEFAULT_MASK = "limbs_head"
 
 
-def editable_joints(skeleton: Skeleton, mapping: RigMapping, mask: str = "core22_limbs") -> tuple[int, ...]:
-    """Rig joint indices the solver may change: ``core22_limbs`` (arm and leg chains), ``limbs_spine``, ``all``."""
+def editable_joints(skeleton: Skeleton, mapping: RigMapping, mask: str = DEFAULT_MASK) -> tuple[int, ...]:
+    """Rig joint indices the solver may change: ``core22_limbs`` (arm and leg chains), ``limbs_head`` (and the
+    neck and head), ``limbs_spine`` (and the spine and neck), ``all``."""
     if mask == "all":
         return tuple(j for j in range(skeleton.num_joints) if not skeleton.is_end[j])
-    names = LIMB_JOINTS + (SPINE_JOINTS if mask == "limbs_spine" else ())
     if mask not in MASKS:
         raise ValueError(f"unknown mask {mask!r}; known: {MASKS}")
+    names = LIMB_JOINTS + MASK_EXTRA_JOINTS[mask]
     return tuple(sorted(mapping.rig_index(n) for n in names if mapping.rig_index(n) >= 0))
 
 
@@ -83,7 +89,7 @@ class EnergyProblem:
     """
 
     def __init__(self, skeleton: Skeleton, mapping: RigMapping, initial: Motion, config: EnergyConfig = EnergyConfig(),
-                 mask: str = "core22_limbs", pen_term: PenTerm | None = None, pen_stride: int = 1,
+                 mask: str = DEFAULT_MASK, pen_term: PenTerm | None = None, pen_stride: int = 1,
                  semantic=None, sem_target: np.ndarray | None = None, units: str = "natural",
                  freedom: np.ndarray | None = None):
         if units not in UNITS:

@@ -12,8 +12,13 @@ Per frame and query vertex ``q`` with nearest reference vertex ``r`` (posed
 by LBS, outward normal ``n_r``, of the rest mesh welded by position as in the metric): depth
 ``d = (r - q) . n_r`` and
 ``E_pen = mean_{t, q} max(0, d) / h`` with ``h`` the character height: the
-mean penetration depth as a fraction of the height (unit free). Correspondences are found numerically for the motion being
-evaluated (so every line-search candidate gets an exact value); the
+mean penetration depth as a fraction of the height (unit free). As in the
+strict metric, a pair whose reference vertex lies on the open border of the
+group's reference surface (the ring left where the group and its junction
+part are cut away, on the mesh welded by position) counts zero: there the
+normal test's sign says nothing about contact, and such pairs would bend a
+head or an arm away from a surface it does not touch. Correspondences are
+found numerically for the motion being evaluated (so every line-search candidate gets an exact value); the
 gradient treats them as fixed (an ICP-style linearisation).
 """
 
@@ -31,7 +36,7 @@ from refm_opt.energy.pen_protocol import InlineEvaluation
 from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import RigMapping
 from refm_opt.skeleton import Character
-from refm_opt.skinning import BlendSkinner, dense_weight_rows, welded_vertex_normals
+from refm_opt.skinning import BlendSkinner, dense_weight_rows, open_border, welded, welded_vertex_normals
 
 SLOTS_KEPT = 4  # the line search's three candidates and the current point
 
@@ -52,7 +57,8 @@ class VertexPenetrationTerm(InlineEvaluation):
         used = np.zeros(character.num_vertices, bool)
         used[character.faces.ravel()] = True
         self.height = character.height
-        queries, groups, refs = [], [], []
+        queries, groups, refs, borders = [], [], [], []
+        weld = welded(rest)
         # One reference pool for all groups, so few vertices need skinning.
         pool = rng.choice(np.flatnonzero(used), size=min(n_reference, int(used.sum())), replace=False)
         pool_mask = np.zeros(character.num_vertices, bool)
@@ -69,11 +75,13 @@ class VertexPenetrationTerm(InlineEvaluation):
             groups.append(np.full(queries[-1].size, len(refs)))
             junction = regions.parts == PARTS.index(GROUP_JUNCTION[g])
             refs.append(np.flatnonzero(pool_mask & ~member & ~junction))
+            borders.append(open_border(character.faces, used & ~member & ~junction, weld))
         self.query = np.concatenate(queries)
         self.query_group = np.concatenate(groups)
         self.references = refs  # per group index
+        self.border = np.stack(borders)  # (G, V) bool: on the open border of each group's reference surface
         self.all_ids = np.unique(np.concatenate([self.query] + refs))
-        self.rest_normals = welded_vertex_normals(character.vertices, character.faces)  # as the Pen metric
+        self.rest_normals = welded_vertex_normals(character.vertices, character.faces, weld)  # as the Pen metric
         self._sample_skinner = BlendSkinner(character, vertex_ids=self.all_ids)
         self._skinner = BlendSkinner(character, self.rest_normals)
         self.weights = dense_weight_rows(character, self.all_ids)  # (S, J)
@@ -94,6 +102,11 @@ class VertexPenetrationTerm(InlineEvaluation):
         verts = self._sample_skinner.vertices(pos, rot)
         return self.all_ids[self._nearest_slots(verts, remember=False)]
 
+    def counted(self, pairs: np.ndarray) -> np.ndarray:
+        """(T, N) float: 1 where a pair (T, N) of query and reference vertex ids counts, 0 where the reference
+        vertex lies on the open border of the query's group's reference surface (module notes)."""
+        return (~self.border[self.query_group, pairs]).astype(float)
+
     def value_numpy(self, rotations: np.ndarray, root: np.ndarray, pairs: np.ndarray | None = None) -> float:
         """NumPy twin: E_pen of (T, J, 4) rotations, (T, 3) root, with ``pairs`` (T, N) (default: refreshed)."""
         if pairs is None:
@@ -105,7 +118,7 @@ class VertexPenetrationTerm(InlineEvaluation):
         r = verts[np.arange(T)[:, None], pairs]
         n = normals[np.arange(T)[:, None], pairs]
         depth = np.einsum("tqd,tqd->tq", r - q, n)
-        return float(np.mean(np.maximum(depth, 0.0)) / self.height)
+        return float(np.mean(np.maximum(depth, 0.0) * self.counted(pairs)) / self.height)
 
     def _nearest_slots(self, posed: np.ndarray, remember: bool = True) -> np.ndarray:
         """(T, N) sample slot of each query's nearest reference, for posed samples (T, S, 3), per query group.
@@ -158,10 +171,11 @@ class VertexPenetrationTerm(InlineEvaluation):
         diff = pr - pq
         depth = np.einsum("tqd,tqd->tq", diff, nh)
         scale = 1.0 / (T * self.query.size * self.height)
-        value = float(np.sum(np.maximum(depth, 0.0)) * scale)
+        counted = self.counted(pairs)
+        value = float(np.sum(np.maximum(depth, 0.0) * counted) * scale)
         if not need_gradient:
             return value, None, pairs
-        gd = (depth > 0) * scale  # dE/ddepth (T, N)
+        gd = (depth > 0) * counted * scale  # dE/ddepth (T, N)
         g_pr = gd[..., None] * nh  # dE/dpr
         g_pq = -g_pr
         g_n = gd[..., None] * (diff - depth[..., None] * nh) / np.maximum(nlen, 1e-12)
@@ -173,10 +187,11 @@ class VertexPenetrationTerm(InlineEvaluation):
         return value, self.transform_map.pullback(rotations, root, gA), pairs
 
     def function(self, T: int) -> ca.Function:
-        """``E_pen(Q (4J, T), R (3, T), Wr (N, J*T), vr (3N, T), nr (3N, T)) -> value`` with the pairs as inputs.
+        """``E_pen(Q (4J, T), R (3, T), Wr (N, J*T), vr (3N, T), nr (3N, T), cr (N, T)) -> value`` with the pairs
+        as inputs.
 
         ``Wr`` stacks, frame by frame, the skin weights of each query's reference vertex; ``vr`` and
-        ``nr`` their rest positions and rest normals.
+        ``nr`` their rest positions and rest normals; ``cr`` whether each pair counts (``counted``).
         """
         if self._function is not None and self._function[0] == T:  # built once per clip length
             return self._function[1]
@@ -188,6 +203,7 @@ class VertexPenetrationTerm(InlineEvaluation):
         wr = ca.SX.sym("wr", n_query, J)
         vr = ca.SX.sym("vr", 3 * n_query)
         nr = ca.SX.sym("nr", 3 * n_query)
+        cr = ca.SX.sym("cr", n_query)
         A = joint_transforms_symbolic(sk, q, root)  # (J, 12)
         wq = ca.DM(self.weights[self._query_slot])
         vq = self.character.vertices[self.query]
@@ -200,21 +216,22 @@ class VertexPenetrationTerm(InlineEvaluation):
             pr = ca.mtimes(Rr, vr[3 * k:3 * k + 3]) + Br[k, 9:12].T
             nn = ca.mtimes(Rr, nr[3 * k:3 * k + 3])
             depth = ca.dot(pr - pq, nn) / ca.norm_2(nn)
-            total += ca.fmax(depth, 0)
-        frame = ca.Function("pen_frame", [q, root, wr, vr, nr], [total])
+            total += cr[k] * ca.fmax(depth, 0)
+        frame = ca.Function("pen_frame", [q, root, wr, vr, nr, cr], [total])
         Qs, Rs = ca.MX.sym("Q", 4 * J, T), ca.MX.sym("R", 3, T)
         Ws, Vs, Ns = ca.MX.sym("Wr", n_query, J * T), ca.MX.sym("vr", 3 * n_query, T), ca.MX.sym("nr", 3 * n_query, T)
-        per = frame.map(T)(Qs, Rs, Ws, Vs, Ns)
+        Cs = ca.MX.sym("cr", n_query, T)
+        per = frame.map(T)(Qs, Rs, Ws, Vs, Ns, Cs)
         value = ca.sum2(per) / (T * n_query * self.height)
-        f = ca.Function("E_pen", [Qs, Rs, Ws, Vs, Ns], [value, ca.gradient(value, Qs)],
-                        ["Q", "R", "Wr", "vr", "nr"], ["E_pen", "grad_Q"])
+        f = ca.Function("E_pen", [Qs, Rs, Ws, Vs, Ns, Cs], [value, ca.gradient(value, Qs)],
+                        ["Q", "R", "Wr", "vr", "nr", "cr"], ["E_pen", "grad_Q"])
         self._function = (T, f)
         return f
 
-    def pair_inputs(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(Wr (N, J*T), vr (3N, T), nr (3N, T)) for correspondences (T, N)."""
+    def pair_inputs(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(Wr (N, J*T), vr (3N, T), nr (3N, T), cr (N, T)) for correspondences (T, N)."""
         T, n_query = pairs.shape
         wr = dense_weight_rows(self.character, pairs.ravel()).reshape(T, n_query, -1)  # (T, N, J)
         vr = self.character.vertices[pairs].reshape(T, 3 * n_query).T
         nr = self.rest_normals[pairs].reshape(T, 3 * n_query).T
-        return np.concatenate(list(wr), axis=1), vr, nr
+        return np.concatenate(list(wr), axis=1), vr, nr, self.counted(pairs).T

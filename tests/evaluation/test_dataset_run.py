@@ -28,9 +28,9 @@ def test_run_resumes_and_refresh_recomputes_only_the_named_metric(tmp_path, demo
 
 def test_method_names_carry_init_refine_and_mask():
     copy = method_options("copy")
-    assert (copy.init, copy.refine, copy.mask) == ("copy", "none", "core22_limbs")
+    assert (copy.init, copy.refine, copy.mask) == ("copy", "none", "limbs_head")
     ik = method_options("ik+direct", frames="0:10", fps=30.0)
-    assert (ik.init, ik.refine, ik.mask, ik.frames, ik.fps) == ("ik", "direct", "core22_limbs", "0:10", 30.0)
+    assert (ik.init, ik.refine, ik.mask, ik.frames, ik.fps) == ("ik", "direct", "limbs_head", "0:10", 30.0)
     wide = method_options("copy+direct@all")
     assert (wide.init, wide.refine, wide.mask) == ("copy", "direct", "all")
     free = method_options("ik+direct:free/rest")

@@ -1,5 +1,5 @@
 """--refine learned: the direct refinement's loop with a field as the provider, and the checks that refuse
-a field trained for another encoder or other energy weights, or none installed."""
+a field trained for another encoder, energy revision or energy weights, or none installed."""
 
 from dataclasses import replace
 
@@ -40,5 +40,8 @@ def test_a_field_for_another_encoder_or_energy_is_refused(initial, tmp_path, mon
     other = replace(EnergyConfig(), pen=EnergyConfig().pen * 2)
     with pytest.raises(InputError, match="imitates the energy weights"):
         refine_learned(pair, motion, options, _field(tmp_path / "b", registry().versions.get("semantic_encoder"), other))
+    with pytest.raises(InputError, match="imitates energy revision 1"):
+        refine_learned(pair, motion, options,
+                       _field(tmp_path / "c", registry().versions.get("semantic_encoder"), revision=1))
     with pytest.raises(InputError, match="no trained refinement field is installed"):
         refine_learned(pair, motion, options, tmp_path / "none")

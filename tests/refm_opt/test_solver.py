@@ -50,6 +50,9 @@ def test_masks(noisy):
     spine = editable_joints(rig.skeleton, rig.mapping, "limbs_spine")
     everything = editable_joints(rig.skeleton, rig.mapping, "all")
     assert len(limbs) == 16 and set(limbs) < set(spine) < set(everything)
+    head = editable_joints(rig.skeleton, rig.mapping, "limbs_head")
+    assert set(head) - set(limbs) == {rig.mapping.rig_index("Neck"), rig.mapping.rig_index("Head")}
+    assert editable_joints(rig.skeleton, rig.mapping) == head  # the default
     with pytest.raises(ValueError):
         editable_joints(rig.skeleton, rig.mapping, "arms")
 

@@ -75,3 +75,23 @@ def test_sphere_term_value_gradient_and_rest_pose(demo_target, demo_clip):
     d = quat.tangent_project(rng.normal(size=rot.shape), rot) * 1e-6
     fd = (term.value_numpy(rot + d, root) - term.value_numpy(rot - d, root)) / 2
     assert np.sum(grad * d) == pytest.approx(fd, rel=1e-4, abs=1e-12)
+
+
+def test_pairs_on_the_open_border_of_the_reference_surface_count_zero(demo_target, demo_clip):
+    """The demo character's rest pose touches nothing, but its limbs' and head's nearest vertices on the rims
+    left where the junction parts are cut away fail the normal test: E_pen is zero there only with the rule."""
+    from refm_opt.pipeline import RetargetOptions, retarget
+
+    result = retarget(demo_clip, demo_target, RetargetOptions(frames="0:6"))
+    term = VertexPenetrationTerm(demo_target.character, result.pair.target.mapping, n_query=200, n_reference=2000)
+    sk = demo_target.skeleton
+    rest, root = np.broadcast_to(sk.rest_rotations, (1, sk.num_joints, 4)).copy(), sk.offsets[:1]
+    pairs = term.correspondences(rest, root)
+    counted = term.counted(pairs)
+    assert np.all(term.border.sum(axis=1) > 0) and 0 < counted.mean() < 1
+    np.testing.assert_array_equal(counted == 0, term.border[term.query_group, pairs])
+    assert term.value_numpy(rest, root) == 0.0
+    value, grad, _ = term.value_and_gradient(rest, root)
+    assert value == 0.0 and not np.any(grad)
+    term.border[:] = False  # the rule off: the rims' pairs penetrate
+    assert term.value_numpy(rest, root) > 0
