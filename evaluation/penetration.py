@@ -68,8 +68,6 @@ from refm_opt.skinning import BlendSkinner, open_border, skin_with_normals, weld
 from evaluation.nearest_tree import nearest
 
 LIMB_GROUPS = ("left_arm", "right_arm", "left_leg", "right_leg")  # the query groups of limb Pen
-SPANS_PER_WORKER = 4  # frame spans per forked worker (taken as workers come free)
-MIN_SPAN = 8  # frames
 
 
 @dataclass(frozen=True)
@@ -241,19 +239,14 @@ class PenetrationMetric:
         return self._result(blocks)
 
     def _count_frames(self, positions: np.ndarray, world_rotations: np.ndarray, keep_flags: bool) -> tuple:
-        """``_count`` of posed frames, their spans shared by forked workers when there are enough frames.
-
-        Each worker takes up to ``SPANS_PER_WORKER`` spans of at least ``MIN_SPAN`` frames as it comes free, so
-        a worker on a slower core takes fewer frames than one half."""
+        """``_count`` of posed frames, their spans shared by forked workers when there are enough frames."""
         T = positions.shape[0]
-        many = self.workers > 1 and T >= MIN_SPAN * self.workers
-        n_spans = min(SPANS_PER_WORKER * self.workers, T // MIN_SPAN) if many else 1
-        spans = np.array_split(np.arange(T), max(n_spans, 1))
+        spans = np.array_split(np.arange(T), self.workers if T >= 8 * self.workers else 1)
         if len(spans) > 1 and fork_available():
             global _FORKED_METRIC
             _FORKED_METRIC = self
             ctx = multiprocessing.get_context("fork")
-            with ProcessPoolExecutor(self.workers, mp_context=ctx) as pool:
+            with ProcessPoolExecutor(len(spans), mp_context=ctx) as pool:
                 parts = list(pool.map(_count_span, [(positions[s], world_rotations[s], keep_flags) for s in spans]))
             _FORKED_METRIC = None
         else:
