@@ -19,6 +19,7 @@ workers do the sharing.
 from __future__ import annotations
 
 import ctypes
+import os
 from contextlib import contextmanager
 
 import numpy as np
@@ -28,7 +29,9 @@ from threadpoolctl import ThreadpoolController
 LEAF_SIZE = 16  # points per leaf: the fastest build plus query on 10^4-point frames (8 to 32 within 15%)
 
 
-_GLOBAL_SCOPE = ctypes.CDLL(None)  # symbols looked up here as the dynamic linker binds pykdtree's OpenMP calls
+# Symbols looked up here as the dynamic linker binds pykdtree's OpenMP calls (POSIX only: Windows has no
+# global scope, and ctypes.CDLL(None) fails there).
+_GLOBAL_SCOPE = ctypes.CDLL(None) if os.name == "posix" else None
 
 
 def _own_openmp_libraries() -> list:
@@ -46,7 +49,8 @@ def _openmp_in_use() -> list:
     ``libgomp`` with ``RTLD_GLOBAL``, and pykdtree's ``GOMP_*`` calls then bind to it, not to pykdtree's own
     copy), looked up at each call since it may be loaded after this module, and pykdtree's own."""
     try:
-        found = [(_GLOBAL_SCOPE["omp_get_max_threads"], _GLOBAL_SCOPE["omp_set_num_threads"])]
+        found = [] if _GLOBAL_SCOPE is None else [(_GLOBAL_SCOPE["omp_get_max_threads"],
+                                                   _GLOBAL_SCOPE["omp_set_num_threads"])]
     except AttributeError:  # no OpenMP in the global scope
         found = []
     return found + [(lib.omp_get_max_threads, lib.omp_set_num_threads) for lib in _OWN_OPENMP]
