@@ -37,8 +37,9 @@ SPINE_JOINTS = ("Spine", "Spine1", "Spine2", "Neck")
 HEAD_JOINTS = ("Neck", "Head")
 MASKS = ("core22_limbs", "limbs_head", "limbs_spine", "all")
 MASK_EXTRA_JOINTS = {"core22_limbs": (), "limbs_head": HEAD_JOINTS, "limbs_spine": SPINE_JOINTS}
-# The default: the limb chains and the head, which alone can lift a chin out of the chest (8 clips x 8 presets,
-# ik -> ik+direct: strict Pen -70.0% against -61.8% with the limbs alone, Sem_sim gain and Curv the same).
+# The default: the limb chains and the head, which alone can lift a chin out of the chest (ik -> ik+direct, strict
+# Pen: 8 clips x 8 presets -70.0% against -61.8% with the limbs alone; 50 of the 64 shared clips x 8 presets -55.1%
+# against -36.1%; Sem_sim gain and Curv the same).
 DEFAULT_MASK = "limbs_head"
 
 
