@@ -234,3 +234,18 @@ def test_metrics_by_frame_chunks_equal_one_pass(demo_target, demo_clip, monkeypa
     for name in ("per_frame", "per_frame_strict", "per_frame_limb", "penetrating", "penetrating_strict", "lowest",
                  "hit_reference"):
         np.testing.assert_array_equal(getattr(chunked, name), getattr(flags, name))
+
+
+def test_frames_shared_with_forked_workers_give_the_in_process_result(demo_target, demo_clip):
+    """With two workers the frames are shared between forked processes: the same per-frame figures, hits and
+    heights as one process."""
+    from refm_opt.pipeline import RetargetOptions, retarget
+
+    result = retarget(demo_clip, demo_target, RetargetOptions(frames="0:40"))
+    ch, m = demo_target.character, result.pair.target.mapping
+    one = PenetrationMetric(ch, m, workers=1).evaluate(result.motion, keep_flags=True)
+    two = PenetrationMetric(ch, m, workers=2).evaluate(result.motion, keep_flags=True)
+    assert result.motion.num_frames >= 16 and one.per_frame.min() < one.per_frame.max()  # forks; frames differ
+    for name in ("per_frame", "per_frame_strict", "per_frame_limb", "penetrating", "penetrating_strict", "lowest",
+                 "hit_reference"):
+        np.testing.assert_array_equal(getattr(two, name), getattr(one, name))
