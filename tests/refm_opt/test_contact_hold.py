@@ -43,12 +43,15 @@ def test_refinement_keeps_held_legs_as_initialised(walk):
     free = leg_freedom(pair, pair.source.motion).window(0, walk.motion.num_frames)
     held = free == 0.0
     assert held.any()
-    np.testing.assert_allclose(np.abs(np.sum(out.rotations * walk.motion.rotations, axis=-1))[held], 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.abs(np.sum(out.rotations * walk.motion.rotations, axis=-1))[held], 1.0, rtol=0,
+                               atol=1e-12)
     editable = list(editable_joints(pair.target.skeleton, pair.target.mapping))
     assert np.any(out.rotations[:, editable] != walk.motion.rotations[:, editable])  # the rest still moves
     loose, report = refine_direct(pair, walk.motion, DirectConfig(contact_hold=False))
     assert report["energy"]["contact_hold"] == "off"
-    assert not np.allclose(np.abs(np.sum(loose.rotations * walk.motion.rotations, axis=-1))[held], 1.0, atol=1e-12)
+    # Without the hold some of those leg frames turn (up to about 0.4 degrees on this walk).
+    assert not np.allclose(np.abs(np.sum(loose.rotations * walk.motion.rotations, axis=-1))[held], 1.0, rtol=0,
+                           atol=1e-12)
 
 
 def test_compact_freedom_windows_and_resamples():
