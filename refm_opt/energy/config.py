@@ -52,7 +52,7 @@ class PenConfig:
     formulation: str = "vertices"  # "vertices" (the STaR vertex formulation, energy.vertex_term) or "spheres"
     # Vertex formulation: query samples (over all query groups), reference pool. Over the 64 shared clips x 8 presets
     # (ik -> ik+direct) 400 queries lower strict Pen by 69.3% against 63.7% with 200, limb Pen, Curv and Sem_sim the
-    # same, for 5-20% more direct-refinement time (evaluation.bench_batch, alternating runs).
+    # same, for 5-15% more direct-refinement time (evaluation.bench_batch, alternating runs in two sittings).
     samples: tuple[int, int] = (400, 2000)
     worker: bool = True  # evaluate in a forked child process, overlapping the CasADi energy (energy.term_worker)
     rate: float = 10.0  # frames per second at which E_pen samples a clip

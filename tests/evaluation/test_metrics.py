@@ -104,6 +104,11 @@ def test_character_rest_pose_floor(demo_target):
     assert strict < 0.005
 
 
+# Every per-frame array of a ``PenResult`` with its flags kept.
+PEN_ARRAYS = ("per_frame", "per_frame_strict", "per_frame_limb", "penetrating", "penetrating_strict", "lowest",
+              "hit_reference")
+
+
 def _moving(skeleton, T, fps, root_fn):
     t = np.arange(T) / fps
     rot = np.broadcast_to(skeleton.rest_rotations, (T, skeleton.num_joints, 4))
@@ -231,8 +236,7 @@ def test_metrics_by_frame_chunks_equal_one_pass(demo_target, demo_clip, monkeypa
     monkeypatch.setattr(chunks, "FRAME_CHUNK", 7)  # 6 chunks, the last one short
     assert evaluator.evaluate(result.motion, source) == one_pass
     chunked = evaluator.pen.evaluate(result.motion, keep_flags=True)
-    for name in ("per_frame", "per_frame_strict", "per_frame_limb", "penetrating", "penetrating_strict", "lowest",
-                 "hit_reference"):
+    for name in PEN_ARRAYS:
         np.testing.assert_array_equal(getattr(chunked, name), getattr(flags, name))
 
 
@@ -246,6 +250,5 @@ def test_frames_shared_with_forked_workers_give_the_in_process_result(demo_targe
     one = PenetrationMetric(ch, m, workers=1).evaluate(result.motion, keep_flags=True)
     two = PenetrationMetric(ch, m, workers=2).evaluate(result.motion, keep_flags=True)
     assert result.motion.num_frames >= 16 and one.per_frame.min() < one.per_frame.max()  # forks; frames differ
-    for name in ("per_frame", "per_frame_strict", "per_frame_limb", "penetrating", "penetrating_strict", "lowest",
-                 "hit_reference"):
+    for name in PEN_ARRAYS:
         np.testing.assert_array_equal(getattr(two, name), getattr(one, name))
