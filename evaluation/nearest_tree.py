@@ -71,12 +71,25 @@ def _one_thread():
             set_num_threads(n)
 
 
+class PointTree:
+    """A kd-tree over points (M, 3) for several ``query`` calls."""
+
+    def __init__(self, points: np.ndarray):
+        self.size = points.shape[0]
+        if self.size:
+            with _one_thread():
+                self._tree = KDTree(np.ascontiguousarray(points, dtype=np.float64), leafsize=LEAF_SIZE)
+
+    def query(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distances (N,) and indices (N,) into the points of the nearest point of each query (N, 3), float64,
+        exact (the first found of exact ties); ``(inf, -1)`` everywhere when there are no points."""
+        if self.size == 0:
+            return np.full(queries.shape[0], np.inf), np.full(queries.shape[0], -1, np.int64)
+        with _one_thread():
+            distance, index = self._tree.query(np.ascontiguousarray(queries, dtype=np.float64), k=1)
+        return distance, index.astype(np.int64)
+
+
 def nearest(points: np.ndarray, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distances (N,) and indices (N,) into ``points`` (M, 3) of the nearest point of each query (N, 3),
-    float64, exact (the first found of exact ties); ``(inf, -1)`` everywhere when ``points`` is empty."""
-    if points.shape[0] == 0:
-        return np.full(queries.shape[0], np.inf), np.full(queries.shape[0], -1, np.int64)
-    with _one_thread():
-        tree = KDTree(np.ascontiguousarray(points, dtype=np.float64), leafsize=LEAF_SIZE)
-        distance, index = tree.query(np.ascontiguousarray(queries, dtype=np.float64), k=1)
-    return distance, index.astype(np.int64)
+    """``PointTree(points).query(queries)``: the nearest of ``points`` (M, 3) to each query (N, 3)."""
+    return PointTree(points).query(queries)

@@ -37,13 +37,17 @@ Choices:
 Speed: per frame and query group, one kd-tree over the group's strict
 reference vertices gives every query point its strict nearest vertex, and
 the junction part (searched only for the points whose distance to its
-bounding box does not exceed that) decides the standard one: one search per
-query point (``evaluation.nearest_tree``, pykdtree). The frames of a clip
+bounding box does not exceed that) decides the standard one: about one
+search per query point (``evaluation.nearest_tree``, pykdtree). The head
+(``SHARED_PARTS``), in every limb group's reference and the largest part,
+has one tree per frame that the limb groups search the same way, by box,
+instead of in four trees of their own. The frames of a clip
 are shared by two forked worker processes, and a long clip is posed and
-searched ``FRAME_CHUNK`` frames at a time (bounded memory). On exact ties
-(duplicate vertices at UV seams) the standard test takes the lower vertex id
-between the strict and the junction candidate; within one tree, the first
-found. ``penetration_naive`` is a brute-force reference with the same
+searched ``FRAME_CHUNK`` frames at a time (bounded memory); the workers take
+spans of ``TASK_FRAMES`` frames as they get free. On exact ties
+(duplicate vertices at UV seams, which share a position and a normal)
+the lower vertex id wins between two trees' candidates; within one tree,
+the first found. ``penetration_naive`` is a brute-force reference with the same
 definition.
 """
 
@@ -65,9 +69,13 @@ from refm_opt.progress import progress_bar
 from refm_opt.skeleton import Character, Motion
 from refm_opt.skinning import BlendSkinner, open_border, skin_with_normals, welded, welded_vertex_normals
 
-from evaluation.nearest_tree import nearest
+from evaluation.nearest_tree import PointTree, nearest
 
 LIMB_GROUPS = ("left_arm", "right_arm", "left_leg", "right_leg")  # the query groups of limb Pen
+# The part every other group's reference holds and few of its query points come near: one tree of it per frame,
+# searched where its box is near enough, instead of its vertices in four groups' trees.
+SHARED_PARTS = ("head",)
+TASK_FRAMES = 32  # frames per task of the forked workers (two skinning chunks)
 
 
 @dataclass(frozen=True)
@@ -158,9 +166,14 @@ class PenetrationMetric:
         self._strict_query = np.concatenate([s.strict_query for s in sets])
         self._limb_query = np.isin(self.query_group_index, [k for k, g in enumerate(self.groups) if g in LIMB_GROUPS])
         self._borders = np.stack([s.border for s in sets])
-        # Per group: its strict reference vertices (every part outside it but the junction) and the junction's.
-        self._strict_reference = [np.concatenate([self.part_index[k] for k in s.parts if k != s.junction] or
-                                                 [np.zeros(0, np.int64)]) for s in sets]
+        # Per group: its strict reference vertices (every part outside it but the junction, and but the shared
+        # part where the group searches that through the frame's one tree of it) and the junction's.
+        shared = [PARTS.index(name) for name in SHARED_PARTS]
+        self._uses_shared = [[k for k in shared if k in s.parts and k != s.junction] for s in sets]
+        self._shared_reference = {k: self.part_index[k] for k in shared if any(k in uses for uses in self._uses_shared)}
+        self._strict_reference = [np.concatenate([self.part_index[k] for k in s.parts if k != s.junction and
+                                                  k not in uses] or [np.zeros(0, np.int64)])
+                                  for s, uses in zip(sets, self._uses_shared)]
         self._junction_reference = [self.part_index[s.junction] if s.junction in s.parts else np.zeros(0, np.int64)
                                     for s in sets]
         self._query_slices = np.cumsum([0] + [s.query.size for s in sets])
@@ -175,32 +188,29 @@ class PenetrationMetric:
 
     def _frame(self, verts: np.ndarray, normals: np.ndarray, hits: np.ndarray | None,
                strict_hits: np.ndarray | None = None) -> tuple[int, int, int]:
-        """Penetrating counts (standard, strict, limb) of one posed frame (V, 3); fills ``hits`` (N,) and
-        ``strict_hits`` (N,) bool if given.
+        """Penetrating counts (standard, strict, limb) of one posed frame (V, 3) with its normals (V, 3, any
+        length: only signs are used); fills ``hits`` (N,) and ``strict_hits`` (N,) bool if given.
 
         Per group, one tree over its strict reference vertices gives each query point its strict nearest
-        vertex, and one over the junction part's vertices the nearest there; the standard nearest is the
-        nearer of the two (the lower vertex id on an exact tie).
+        vertex (the shared part's vertices, in one tree for the frame, searched where its bounding box is
+        near enough), and one over the junction part's vertices the nearest there; the standard nearest is
+        the nearer of the two. On exact ties between two trees the lower vertex id wins.
         """
         q = verts[self.query_ids]
         near = np.empty(q.shape[0], np.int64)
         near_s = np.empty(q.shape[0], np.int64)
+        shared = {k: _BoxedTree(verts, ids) for k, ids in self._shared_reference.items()}
         for g, (strict_ref, junction_ref) in enumerate(zip(self._strict_reference, self._junction_reference)):
             a, b = self._query_slices[g], self._query_slices[g + 1]
             d_s, i_s = nearest(verts[strict_ref], q[a:b])
             n_s = np.where(i_s >= 0, strict_ref[np.maximum(i_s, 0)], -1)
-            near[a:b] = near_s[a:b] = n_s
-            if junction_ref.size == 0:
-                continue
-            # Only points whose distance to the junction's bounding box does not exceed their strict nearest's
-            # can have a junction vertex at least as near (the 1e-9 margin covers the box distance's rounding).
-            junction = verts[junction_ref]
-            gap = np.maximum(np.maximum(junction.min(axis=0) - q[a:b], q[a:b] - junction.max(axis=0)), 0.0)
-            maybe = np.flatnonzero(np.sqrt(np.einsum("nd,nd->n", gap, gap)) * (1.0 - 1e-9) <= d_s)
-            d_j, i_j = nearest(junction, q[a + maybe])
-            n_j = junction_ref[i_j]
-            junction_first = (d_j < d_s[maybe]) | ((d_j == d_s[maybe]) & (n_j < n_s[maybe]))
-            near[a + maybe[junction_first]] = n_j[junction_first]
+            for k in self._uses_shared[g]:
+                shared[k].improve(q[a:b], d_s, n_s)
+            near_s[a:b] = n_s
+            if junction_ref.size:
+                n_s = n_s.copy()
+                _BoxedTree(verts, junction_ref).improve(q[a:b], d_s, n_s)
+            near[a:b] = n_s
         pen = (np.einsum("nd,nd->n", verts[near] - q, normals[near]) > 0) & (near >= 0)  # -1: no reference at all
         safe = np.maximum(near_s, 0)
         pen_s = (np.einsum("nd,nd->n", verts[safe] - q, normals[safe]) > 0) & (near_s >= 0)
@@ -241,12 +251,13 @@ class PenetrationMetric:
     def _count_frames(self, positions: np.ndarray, world_rotations: np.ndarray, keep_flags: bool) -> tuple:
         """``_count`` of posed frames, their spans shared by forked workers when there are enough frames."""
         T = positions.shape[0]
-        spans = np.array_split(np.arange(T), self.workers if T >= 8 * self.workers else 1)
-        if len(spans) > 1 and fork_available():
+        # Spans of TASK_FRAMES handed out as workers get free: one slowed worker does not hold up the clip.
+        spans = np.array_split(np.arange(T), max(self.workers, -(-T // TASK_FRAMES)) if T >= 8 * self.workers else 1)
+        if len(spans) > 1 and self.workers > 1 and fork_available():
             global _FORKED_METRIC
             _FORKED_METRIC = self
             ctx = multiprocessing.get_context("fork")
-            with ProcessPoolExecutor(len(spans), mp_context=ctx) as pool:
+            with ProcessPoolExecutor(min(self.workers, len(spans)), mp_context=ctx) as pool:
                 parts = list(pool.map(_count_span, [(positions[s], world_rotations[s], keep_flags) for s in spans]))
             _FORKED_METRIC = None
         else:
@@ -281,7 +292,9 @@ class PenetrationMetric:
         strict = np.zeros((T, self.query_ids.size), bool) if keep_flags else None
         chunk = 16  # skin a few frames at a time: bounded memory for long clips
         for a in range(0, T, chunk):
-            verts, normals = self.skinner.vertices_and_normals(positions[a:a + chunk], world_rotations[a:a + chunk])
+            # The sign tests need the normals' directions only: not renormalised.
+            verts, normals = self.skinner.vertices_and_normals(positions[a:a + chunk], world_rotations[a:a + chunk],
+                                                               unit=False)
             lowest[a:a + verts.shape[0]] = verts[..., 1].min(axis=1)
             for k in range(verts.shape[0]):
                 counts[a + k] = self._frame(verts[k], normals[k], None if hits is None else hits[a + k],
@@ -294,6 +307,32 @@ class PenetrationMetric:
             counts = self._frame(self.character.vertices, self.rest_normals, None)
             self._rest_result = tuple(c / max(n, 1) for c, n in zip(counts, self.num_query))
         return self._rest_result
+
+
+class _BoxedTree:
+    """One frame's kd-tree over some vertices, searched only by the query points its bounding box may hold a
+    nearer vertex for."""
+
+    def __init__(self, verts: np.ndarray, ids: np.ndarray):
+        self.ids = ids
+        points = verts[ids]
+        self.tree = PointTree(points)
+        self.low, self.high = (points.min(axis=0), points.max(axis=0)) if ids.size else (None, None)
+
+    def improve(self, queries: np.ndarray, distance: np.ndarray, vertex: np.ndarray) -> None:
+        """Where one of these vertices is nearer to a query (N, 3) than ``distance`` (N,), or as near with a
+        lower id than ``vertex`` (N,), write its distance and id there (in place)."""
+        if self.ids.size == 0:
+            return
+        # Only points whose distance to the box does not exceed their best so far can have a vertex at least as
+        # near in it (the 1e-9 margin covers the box distance's rounding).
+        gap = np.maximum(np.maximum(self.low - queries, queries - self.high), 0.0)
+        maybe = np.flatnonzero(np.sqrt(np.einsum("nd,nd->n", gap, gap)) * (1.0 - 1e-9) <= distance)
+        d, i = self.tree.query(queries[maybe])
+        found = self.ids[i]
+        better = (d < distance[maybe]) | ((d == distance[maybe]) & (found < vertex[maybe]))
+        distance[maybe[better]] = d[better]
+        vertex[maybe[better]] = found[better]
 
 
 _FORKED_METRIC: "PenetrationMetric | None" = None

@@ -137,14 +137,19 @@ class BlendSkinner:
         T = positions.shape[0]
         return np.asarray(self._points @ full).reshape(-1, T, 3).transpose(1, 0, 2)
 
-    def vertices_and_normals(self, positions: np.ndarray, world_rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Posed vertices (T, N, 3) and unit normals (T, N, 3); needs ``rest_normals``."""
+    def vertices_and_normals(self, positions: np.ndarray, world_rotations: np.ndarray,
+                             unit: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Posed vertices (T, N, 3) and normals (T, N, 3), unit length unless ``unit=False`` (the blended
+        linear parts applied to the rest normals: the same directions, for a caller that needs only signs of
+        dot products); needs ``rest_normals``."""
         if self._normals is None:
             raise ValueError("BlendSkinner was built without rest normals")
         full, lin = self._stacked(positions, world_rotations)
         T = positions.shape[0]
         verts = np.asarray(self._points @ full).reshape(-1, T, 3).transpose(1, 0, 2)
         n = np.asarray(self._normals @ lin).reshape(-1, T, 3).transpose(1, 0, 2)
+        if not unit:
+            return verts, n
         norm = np.linalg.norm(n, axis=-1, keepdims=True)
         return verts, np.divide(n, norm, out=np.zeros_like(n), where=norm > 1e-20)
 

@@ -1,9 +1,10 @@
 """``refm train-field``: build the field's samples and train it (registered by ``learned.plugin``).
 
 Pairs: every training clip of the shared data (the encoder's clip split: ``training_set.clip_splits``)
-x the 12 training characters with meshes (the 8 MPFB2 presets and 4 random mixes,
-``character_pool.character_pool``) x both initialisations; held out: the encoder's test clips x the
-characters the encoder never saw (the Quaternius ones, ``presets=False``). ``--windows`` windows per
+x ``BODIES_PER_CLIP`` (12) of the ``--bodies`` training characters with meshes (the 8 MPFB2 presets and
+random mixes, ``character_pool.character_pool``), taken in turn so that every character gets a share of
+the clips, x both initialisations; held out: the encoder's test clips x the characters the encoder never
+saw (the Quaternius ones, ``presets=False``). ``--windows`` windows per
 pair (``samples.SampleConfig``). ``--quick`` uses the embedded demo clip and character (a few windows, a
 tiny field): the command's path end to end in well under a minute. Under ``torchrun`` (e.g.
 ``torchrun --nproc-per-node 2 -m refm_opt.cli train-field -o DIR``) the processes join one group: rank 0
@@ -22,9 +23,12 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
+from refm_opt.errors import InputError
 from refm_opt.io.loaders import LoadedTarget, load_target
 
 QUICK_FIELD = dict(blocks=1, hidden=32, heads=2, mlp=64)
+BODIES_PER_CLIP = 12  # training characters per (training clip, initialisation)
+PRESET_COUNT = 8  # the MPFB2 presets, the first training characters
 
 
 def configure_train_field(p: argparse.ArgumentParser) -> None:
@@ -36,6 +40,9 @@ def configure_train_field(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default="small", choices=("small", "report"), help="the field's size")
     p.add_argument("--epochs", type=int, help="override the number of epochs")
     p.add_argument("--windows", type=int, default=1, help="windows drawn per (clip, character, init)")
+    p.add_argument("--bodies", type=int, default=BODIES_PER_CLIP,
+                   help=f"training characters: the {PRESET_COUNT} MPFB2 presets and random mixes; each training clip "
+                        f"gets {BODIES_PER_CLIP} of them in turn (at least {BODIES_PER_CLIP})")
     p.add_argument("--jobs", type=int, default=2, help="processes building the samples")
     p.add_argument("--quick", action="store_true", help="tiny run on the embedded demo data (tests)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if OUTPUT/resume.pt exists")
@@ -57,17 +64,27 @@ def _pairs(args: argparse.Namespace):
     from learned.training_set import clip_splits
     from refm_opt.data_paths import shared_clips, shared_data
 
+    if args.bodies < BODIES_PER_CLIP:
+        raise InputError(f"--bodies must be at least {BODIES_PER_CLIP}, got {args.bodies}")
     data = shared_data(args.data)
     splits = clip_splits(shared_clips(data))
-    train_chars = _by_path(character_pool(data, 4, 0, shipped=False))
+    train_chars = _by_path(character_pool(data, args.bodies - PRESET_COUNT, 0, shipped=False))
     heldout_chars = _by_path(character_pool(data, 0, presets=False))
+    train_clips = sorted(c for c in splits if splits[c] == "train")
+    test_clips = sorted(c for c in splits if splits[c] == "test")
+    return (_clip_pairs(train_clips, list(train_chars), BODIES_PER_CLIP),
+            _clip_pairs(test_clips, list(heldout_chars), len(heldout_chars)), {**train_chars, **heldout_chars})
 
-    def make(split: str, chars: dict) -> list:
-        return [SamplePair(str(clip), name, init, seed=k)
-                for k, (clip, name, init) in enumerate((c, n, i) for c in sorted(splits) if splits[c] == split
-                                                       for n in chars for i in ("copy", "ik"))]
 
-    return make("train", train_chars), make("test", heldout_chars), {**train_chars, **heldout_chars}
+def _clip_pairs(clips: list, characters: list[str], per_clip: int) -> list:
+    """Pairs of every clip with ``per_clip`` of ``characters``, taken in turn from where the last clip's ended
+    (every character when ``per_clip`` is their number), x both initialisations; seeds numbered in order."""
+    from learned.field.samples import SamplePair
+
+    chosen = ((clip, characters[(k * per_clip + i) % len(characters)]) for k, clip in enumerate(clips)
+              for i in range(per_clip))
+    return [SamplePair(str(clip), name, init, seed=k)
+            for k, (clip, name, init) in enumerate((c, n, i) for c, n in chosen for i in ("copy", "ik"))]
 
 
 def _by_path(targets: dict[str, LoadedTarget]) -> dict[str, LoadedTarget]:

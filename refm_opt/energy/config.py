@@ -1,4 +1,5 @@
-"""Energy configuration: the report's weights as defaults (read from TOML by ``refm_opt.io.config_file``)."""
+"""Energy configuration: the report's weights as defaults, E_pen's doubled (read from TOML by
+``refm_opt.io.config_file``)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ ENERGY_REVISION = 2
 
 @dataclass(frozen=True)
 class EnergyConfig:
-    """Weights of ``E = w_sem E_sem + w_init E_init + w_pen E_pen + w_smo E_smo + w_curv E_curv``.
+    """Weights of ``E = w_sem E_sem + w_init E_init + w_pen E_pen + w_smo E_smo + w_curv E_curv``: the report's,
+    but for ``pen`` (measured, see below).
 
     ``dt`` is the time step of ``E_curv``'s acceleration (the report: 1/60 s),
     the same whatever the clip's frame rate: in natural units (``energy.problem``)
@@ -29,7 +31,10 @@ class EnergyConfig:
 
     sem: float = 0.5
     init: float = 0.1
-    pen: float = 2.0
+    # The report's is 2.0 (``[refine.energy] pen = 2.0``). Over the 64 shared clips x 8 presets (ik -> ik+direct,
+    # evaluation.run_dataset) 4.0 lowers strict Pen by 75.1% against 69.3% with 2.0 and limb Pen by 14.5% against
+    # 13.9%; Curv -0.3% against -0.4%, Sem_sim +0.4% against +0.5%, the same refinement time.
+    pen: float = 4.0
     smo: float = 0.1
     curv: float = 0.1
     dt: float = 1.0 / 60.0

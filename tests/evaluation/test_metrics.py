@@ -240,11 +240,13 @@ def test_metrics_by_frame_chunks_equal_one_pass(demo_target, demo_clip, monkeypa
         np.testing.assert_array_equal(getattr(chunked, name), getattr(flags, name))
 
 
-def test_frames_shared_with_forked_workers_give_the_in_process_result(demo_target, demo_clip):
-    """With two workers the frames are shared between forked processes: the same per-frame figures, hits and
-    heights as one process."""
+def test_frames_shared_with_forked_workers_give_the_in_process_result(demo_target, demo_clip, monkeypatch):
+    """With two workers the frames are shared between forked processes, in more spans than workers: the same
+    per-frame figures, hits and heights as one process."""
+    import evaluation.penetration as penetration
     from refm_opt.pipeline import RetargetOptions, retarget
 
+    monkeypatch.setattr(penetration, "TASK_FRAMES", 8)  # 5 spans of 8 frames for the 2 workers
     result = retarget(demo_clip, demo_target, RetargetOptions(frames="0:40"))
     ch, m = demo_target.character, result.pair.target.mapping
     one = PenetrationMetric(ch, m, workers=1).evaluate(result.motion, keep_flags=True)

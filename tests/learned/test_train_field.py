@@ -79,3 +79,18 @@ def test_two_process_data_parallel_step_keeps_the_replicas_equal(tmp_path):
     for name in a:
         torch.testing.assert_close(a[name], b[name], rtol=0, atol=0, msg=name)
     assert any(not torch.equal(a[n], start[n]) for n in a)  # a step was taken
+
+
+def test_each_clip_gets_its_share_of_the_bodies_in_turn():
+    """36 bodies, 12 per clip: three clips cover every body once, each clip has 12 distinct ones and both
+    initialisations; with 12 bodies every clip has all of them (the earlier set)."""
+    from learned.field.command import _clip_pairs
+
+    bodies = [f"b{i:02d}" for i in range(36)]
+    pairs = _clip_pairs(["c0", "c1", "c2", "c3"], bodies, 12)
+    assert len(pairs) == 4 * 12 * 2 and [p.seed for p in pairs] == list(range(len(pairs)))
+    per_clip = {c: [p.target for p in pairs if p.source == c and p.init == "copy"] for c in ("c0", "c1", "c2", "c3")}
+    assert all(len(set(v)) == 12 for v in per_clip.values())
+    assert sorted(per_clip["c0"] + per_clip["c1"] + per_clip["c2"]) == bodies and per_clip["c3"] == per_clip["c0"]
+    assert all([p.target for p in pairs if p.source == c and p.init == "ik"] == per_clip[c] for c in per_clip)
+    assert {p.target for p in _clip_pairs(["c0", "c1"], bodies[:12], 12) if p.source == "c1"} == set(bodies[:12])

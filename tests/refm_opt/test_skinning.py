@@ -34,6 +34,21 @@ def test_a_turn_of_the_root_turns_every_vertex_and_subsets_agree(demo_target):
     np.testing.assert_allclose(skin_vertices(ch, pos, rot, ids)[0], verts[ids], atol=1e-12)
 
 
+def test_normals_not_renormalised_keep_their_directions(demo_target):
+    """``unit=False`` gives the blended normals before renormalisation: the unit ones times a positive length."""
+    ch = demo_target.character
+    pos, rot = _frames(ch.skeleton, quat.from_axis_angle(np.array([1.0, 0, 0]), 0.4))
+    rot = rot.copy()
+    rot[0, 3:] = quat.multiply(quat.from_axis_angle(np.array([0.0, 0, 1]), 0.8), rot[0, 3:])  # the joints blend
+    skinner = BlendSkinner(ch, vertex_normals(ch.vertices, ch.faces))
+    verts, unit = skinner.vertices_and_normals(pos, rot)
+    verts_raw, raw = skinner.vertices_and_normals(pos, rot, unit=False)
+    np.testing.assert_array_equal(verts_raw, verts)
+    length = np.linalg.norm(raw[0], axis=1)
+    assert length.min() > 0 and np.ptp(length) > 1e-3  # not unit length everywhere
+    np.testing.assert_allclose(raw[0], unit[0] * length[:, None], atol=1e-12)
+
+
 def test_normals_of_a_tetrahedron_point_outwards():
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
     f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
