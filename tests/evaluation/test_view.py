@@ -188,14 +188,22 @@ def test_study_summary_mean_ranks_and_refusals(study, tmp_path, capsys):
 
 
 def test_view_page_plays_in_chromium(view_page, batch_folder):
+    from selenium.webdriver.support.ui import Select
+
     driver = chromium()
     try:
         open_page(driver, view_page.as_uri())
         canvas = driver.find_element("id", "view")
         first = element_pixels(driver, canvas).astype(float)
-        driver.find_element("id", "play").click()
+        # A quarter speed and no loop: the clip neither wraps round nor ends between the wait and the pause (a
+        # loaded machine once let it wrap to frame 1 first); at its end it stops by itself.
+        Select(driver.find_element("id", "speed")).select_by_value("0.25")
+        driver.find_element("id", "loop").click()
+        play = driver.find_element("id", "play")
+        play.click()
         wait_for(driver, "Number(document.getElementById('counter').dataset.frame) >= 12")
-        driver.find_element("id", "play").click()  # pause
+        if play.text == "Pause":
+            play.click()  # pause
         frame = int(driver.find_element("id", "counter").get_attribute("data-frame"))
         assert frame >= 12 and driver.find_element("id", "counter").text.startswith(f"frame {frame} / 23")
         later = element_pixels(driver, canvas).astype(float)
