@@ -166,16 +166,14 @@ class PenetrationMetric:
         self._strict_query = np.concatenate([s.strict_query for s in sets])
         self._limb_query = np.isin(self.query_group_index, [k for k, g in enumerate(self.groups) if g in LIMB_GROUPS])
         self._borders = np.stack([s.border for s in sets])
-        # Per group: its strict reference vertices (every part outside it but the junction, and but the shared
-        # part where the group searches that through the frame's one tree of it) and the junction's.
+        # Per group: the shared parts it searches through the frame's one tree of each, its strict reference
+        # vertices in a tree of its own (every other part outside it but the junction) and its junction part.
         shared = [PARTS.index(name) for name in SHARED_PARTS]
         self._uses_shared = [[k for k in shared if k in s.parts and k != s.junction] for s in sets]
-        self._shared_reference = {k: self.part_index[k] for k in shared if any(k in uses for uses in self._uses_shared)}
         self._strict_reference = [np.concatenate([self.part_index[k] for k in s.parts if k != s.junction and
                                                   k not in uses] or [np.zeros(0, np.int64)])
                                   for s, uses in zip(sets, self._uses_shared)]
-        self._junction_reference = [self.part_index[s.junction] if s.junction in s.parts else np.zeros(0, np.int64)
-                                    for s in sets]
+        self._junction = [s.junction if s.junction in s.parts else None for s in sets]
         self._query_slices = np.cumsum([0] + [s.query.size for s in sets])
         self._rest_result = None
 
@@ -193,23 +191,30 @@ class PenetrationMetric:
 
         Per group, one tree over its strict reference vertices gives each query point its strict nearest
         vertex (the shared part's vertices, in one tree for the frame, searched where its bounding box is
-        near enough), and one over the junction part's vertices the nearest there; the standard nearest is
-        the nearer of the two. On exact ties between two trees the lower vertex id wins.
+        near enough), and the junction part's tree (one per frame, shared by the groups with that junction:
+        both legs) the nearest there; the standard nearest is the nearer of the two. On exact ties between
+        two trees the lower vertex id wins.
         """
         q = verts[self.query_ids]
         near = np.empty(q.shape[0], np.int64)
         near_s = np.empty(q.shape[0], np.int64)
-        shared = {k: _BoxedTree(verts, ids) for k, ids in self._shared_reference.items()}
-        for g, (strict_ref, junction_ref) in enumerate(zip(self._strict_reference, self._junction_reference)):
+        part_trees: dict[int, _BoxedTree] = {}  # this frame's tree of a part, built when first searched
+
+        def part_tree(k: int) -> _BoxedTree:
+            if k not in part_trees:
+                part_trees[k] = _BoxedTree(verts, self.part_index[k])
+            return part_trees[k]
+
+        for g, (strict_ref, junction) in enumerate(zip(self._strict_reference, self._junction)):
             a, b = self._query_slices[g], self._query_slices[g + 1]
             d_s, i_s = nearest(verts[strict_ref], q[a:b])
             n_s = np.where(i_s >= 0, strict_ref[np.maximum(i_s, 0)], -1)
             for k in self._uses_shared[g]:
-                shared[k].improve(q[a:b], d_s, n_s)
+                part_tree(k).improve(q[a:b], d_s, n_s)
             near_s[a:b] = n_s
-            if junction_ref.size:
+            if junction is not None:  # the standard nearest: the strict one or a nearer junction vertex
                 n_s = n_s.copy()
-                _BoxedTree(verts, junction_ref).improve(q[a:b], d_s, n_s)
+                part_tree(junction).improve(q[a:b], d_s, n_s)
             near[a:b] = n_s
         pen = (np.einsum("nd,nd->n", verts[near] - q, normals[near]) > 0) & (near >= 0)  # -1: no reference at all
         safe = np.maximum(near_s, 0)
