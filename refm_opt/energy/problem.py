@@ -39,7 +39,7 @@ MASKS = ("core22_limbs", "limbs_head", "limbs_spine", "all")
 MASK_EXTRA_JOINTS = {"core22_limbs": (), "limbs_head": HEAD_JOINTS, "limbs_spine": SPINE_JOINTS}
 # The default: the limb chains and the head, which alone can lift a chin out of the chest (ik -> ik+direct, strict
 # Pen: 8 clips x 8 presets -70.0% against -61.8% with the limbs alone; all 64 shared clips x 8 presets -63.7% against
-# -49.9%, both with 200 E_pen query samples; Sem_sim gain and Curv the same).
+# -49.9%, both with 200 E_pen query samples and E_pen weight 2.0; Sem_sim gain and Curv the same).
 DEFAULT_MASK = "limbs_head"
 
 

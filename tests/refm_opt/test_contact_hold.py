@@ -49,7 +49,7 @@ def test_refinement_keeps_held_legs_as_initialised(walk):
     assert np.any(out.rotations[:, editable] != walk.motion.rotations[:, editable])  # the rest still moves
     loose, report = refine_direct(pair, walk.motion, DirectConfig(contact_hold=False))
     assert report["energy"]["contact_hold"] == "off"
-    # Without the hold some of those leg frames turn (up to about 0.4 degrees on this walk).
+    # Without the hold some of those leg frames turn (up to about 1.1 degrees on this walk, 96% of them).
     assert not np.allclose(np.abs(np.sum(loose.rotations * walk.motion.rotations, axis=-1))[held], 1.0, rtol=0,
                            atol=1e-12)
 
