@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import threading
 from contextlib import contextmanager
 
 import numpy as np
@@ -56,17 +57,26 @@ def _openmp_in_use() -> list:
     return found + [(lib.omp_get_max_threads, lib.omp_set_num_threads) for lib in _OWN_OPENMP]
 
 
+_PINNED = threading.local()  # .on: this thread is inside ``one_thread``
+
+
 @contextmanager
-def _one_thread():
+def one_thread():
     """Run pykdtree's OpenMP team on one thread for the calling thread, and give the thread its setting back
-    after (OpenMP keeps the setting per thread, and torch's own team may be the one pykdtree uses)."""
+    after (OpenMP keeps the setting per thread, and torch's own team may be the one pykdtree uses). Trees and
+    queries pin by themselves; a caller with many of them pins once around all (nested calls do nothing)."""
+    if getattr(_PINNED, "on", False):
+        yield
+        return
     libraries = _openmp_in_use()
     before = [get() for get, _ in libraries]
     for _, set_num_threads in libraries:
         set_num_threads(1)
+    _PINNED.on = True
     try:
         yield
     finally:
+        _PINNED.on = False
         for (_, set_num_threads), n in zip(libraries, before):
             set_num_threads(n)
 
@@ -77,7 +87,7 @@ class PointTree:
     def __init__(self, points: np.ndarray):
         self.size = points.shape[0]
         if self.size:
-            with _one_thread():
+            with one_thread():
                 self._tree = KDTree(np.ascontiguousarray(points, dtype=np.float64), leafsize=LEAF_SIZE)
 
     def query(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -85,7 +95,7 @@ class PointTree:
         exact (the first found of exact ties); ``(inf, -1)`` everywhere when there are no points."""
         if self.size == 0:
             return np.full(queries.shape[0], np.inf), np.full(queries.shape[0], -1, np.int64)
-        with _one_thread():
+        with one_thread():
             distance, index = self._tree.query(np.ascontiguousarray(queries, dtype=np.float64), k=1)
         return distance, index.astype(np.int64)
 

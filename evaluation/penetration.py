@@ -38,10 +38,13 @@ Speed: per frame and query group, one kd-tree over the group's strict
 reference vertices gives every query point its strict nearest vertex, and
 the junction part (searched only for the points whose distance to its
 bounding box does not exceed that) decides the standard one: about one
-search per query point (``evaluation.nearest_tree``, pykdtree). The head
-(``SHARED_PARTS``), in every limb group's reference and the largest part,
-has one tree per frame that the limb groups search the same way, by box,
-instead of in four trees of their own. The frames of a clip
+search per query point (``evaluation.nearest_tree``, pykdtree). The parts
+of ``BOXED_PARTS`` (the head for the limb groups, the legs for the head)
+are left out of a group's tree and searched the same way, by box, in one
+tree per part and frame that is built only when some point needs it (in
+most frames none does). The posed vertices are
+copied frame by frame in part order, so that a part is one slice (its box
+one reduction, its points no gather). The frames of a clip
 are shared by two forked worker processes, and a long clip is posed and
 searched ``FRAME_CHUNK`` frames at a time (bounded memory); the workers take
 spans of ``TASK_FRAMES`` frames as they get free. On exact ties
@@ -69,12 +72,15 @@ from refm_opt.progress import progress_bar
 from refm_opt.skeleton import Character, Motion
 from refm_opt.skinning import BlendSkinner, open_border, skin_with_normals, welded, welded_vertex_normals
 
-from evaluation.nearest_tree import PointTree, nearest
+from evaluation.nearest_tree import PointTree, nearest, one_thread
 
 LIMB_GROUPS = ("left_arm", "right_arm", "left_leg", "right_leg")  # the query groups of limb Pen
-# The part every other group's reference holds and few of its query points come near: one tree of it per frame,
-# searched where its box is near enough, instead of its vertices in four groups' trees.
-SHARED_PARTS = ("head",)
+# Parts a group searches by box (one tree per part and frame, built only when some point is near enough to the
+# part's bounding box) instead of in its own reference tree: the parts few of a group's points come near in
+# most poses, the head for the limbs (where it is in every limb group's reference: one tree, not four) and the
+# legs for the head. Not the other arm for an arm: arms near each other (002_07) made that 25% slower.
+BOXED_PARTS = {"left_arm": ("head",), "right_arm": ("head",), "left_leg": ("head",), "right_leg": ("head",),
+               "head": ("left_leg", "right_leg")}
 TASK_FRAMES = 32  # frames per task of the forked workers (two skinning chunks)
 
 
@@ -166,15 +172,23 @@ class PenetrationMetric:
         self._strict_query = np.concatenate([s.strict_query for s in sets])
         self._limb_query = np.isin(self.query_group_index, [k for k, g in enumerate(self.groups) if g in LIMB_GROUPS])
         self._borders = np.stack([s.border for s in sets])
-        # Per group: the shared parts it searches through the frame's one tree of each, its strict reference
+        # Per group: the parts it searches by box through the frame's one tree of each, its strict reference
         # vertices in a tree of its own (every other part outside it but the junction) and its junction part.
-        shared = [PARTS.index(name) for name in SHARED_PARTS]
-        self._uses_shared = [[k for k in shared if k in s.parts and k != s.junction] for s in sets]
-        self._strict_reference = [np.concatenate([self.part_index[k] for k in s.parts if k != s.junction and
-                                                  k not in uses] or [np.zeros(0, np.int64)])
-                                  for s, uses in zip(sets, self._uses_shared)]
+        self._uses_boxed = [[k for k in (PARTS.index(name) for name in BOXED_PARTS.get(g, ())) if k in s.parts and
+                             k != s.junction] for g, s in self.groups.items()]
+        tree_parts = [[k for k in s.parts if k != s.junction and k not in uses] for s, uses in zip(sets, self._uses_boxed)]
+        self._strict_reference = [np.concatenate([self.part_index[k] for k in ks] or [np.zeros(0, np.int64)])
+                                  for ks in tree_parts]
         self._junction = [s.junction if s.junction in s.parts else None for s in sets]
         self._query_slices = np.cumsum([0] + [s.query.size for s in sets])
+        # The used vertices ordered by part (each part one slice: its box by one reduction over a chunk, its
+        # points without a gather) and, per group, the slices its strict reference is made of, adjacent merged.
+        filled = [k for k, idx in enumerate(self.part_index) if idx.size]
+        self._part_order = np.concatenate([self.part_index[k] for k in filled] or [np.zeros(0, np.int64)])
+        bounds = np.cumsum([0] + [self.part_index[k].size for k in filled])
+        self._part_starts = bounds[:-1]
+        self._part_slot = {k: (bounds[j], bounds[j + 1], j) for j, k in enumerate(filled)}
+        self._reference_slices = [_merged([self._part_slot[k][:2] for k in ks]) for ks in tree_parts]
         self._rest_result = None
 
     @property
@@ -184,42 +198,63 @@ class PenetrationMetric:
                 sum(int(s.strict_query.sum()) for s in self.groups.values()),
                 int(self._limb_query.sum()))
 
-    def _frame(self, verts: np.ndarray, normals: np.ndarray, hits: np.ndarray | None,
+    def _posed(self, verts: np.ndarray, normals: np.ndarray):
+        """The ``_PosedFrame`` of each of posed frames (T, V, 3) with their normals (T, V, 3), the gathers and
+        boxes done once for all of them."""
+        # Frame-contiguous copies (the skinner's arrays are vertex-major): trees and queries take them as they are.
+        by_part = np.ascontiguousarray(verts[:, self._part_order])
+        query = np.ascontiguousarray(verts[:, self.query_ids])
+        boxes = [(np.minimum.reduceat(x, starts, axis=1), np.maximum.reduceat(x, starts, axis=1)) if x.shape[1] else
+                 (x[:, :0], x[:, :0]) for x, starts in ((by_part, self._part_starts), (query, self._query_slices[:-1]))]
+        (part_low, part_high), (group_low, group_high) = boxes
+        for t in range(verts.shape[0]):
+            yield _PosedFrame(verts[t], normals[t], query[t], by_part[t], part_low[t], part_high[t], group_low[t],
+                              group_high[t])
+
+    def _frame(self, frame: "_PosedFrame", hits: np.ndarray | None,
                strict_hits: np.ndarray | None = None) -> tuple[int, int, int]:
-        """Penetrating counts (standard, strict, limb) of one posed frame (V, 3) with its normals (V, 3, any
-        length: only signs are used); fills ``hits`` (N,) and ``strict_hits`` (N,) bool if given.
+        """Penetrating counts (standard, strict, limb) of one posed frame; fills ``hits`` (N,) and
+        ``strict_hits`` (N,) bool if given.
 
         Per group, one tree over its strict reference vertices gives each query point its strict nearest
-        vertex (the shared part's vertices, in one tree for the frame, searched where its bounding box is
-        near enough), and the junction part's tree (one per frame, shared by the groups with that junction:
+        vertex (the parts it searches by box, one tree each for the frame, searched where their bounding box
+        is near enough), and the junction part's tree (one per frame, shared by the groups with that junction:
         both legs) the nearest there; the standard nearest is the nearer of the two. On exact ties between
         two trees the lower vertex id wins.
         """
-        q = verts[self.query_ids]
+        verts, normals, q = frame.verts, frame.normals, frame.query
         near = np.empty(q.shape[0], np.int64)
         near_s = np.empty(q.shape[0], np.int64)
         part_trees: dict[int, _BoxedTree] = {}  # this frame's tree of a part, built when first searched
 
         def part_tree(k: int) -> _BoxedTree:
             if k not in part_trees:
-                part_trees[k] = _BoxedTree(verts, self.part_index[k])
+                a, b, j = self._part_slot.get(k, (0, 0, None))
+                part_trees[k] = _BoxedTree(frame.by_part[a:b], self.part_index[k],
+                                           None if j is None else (frame.part_low[j], frame.part_high[j]))
             return part_trees[k]
 
         for g, (strict_ref, junction) in enumerate(zip(self._strict_reference, self._junction)):
             a, b = self._query_slices[g], self._query_slices[g + 1]
-            d_s, i_s = nearest(verts[strict_ref], q[a:b])
+            box = (frame.group_low[g], frame.group_high[g])
+            reference = [frame.by_part[i:j] for i, j in self._reference_slices[g]]
+            d_s, i_s = nearest(reference[0] if len(reference) == 1 else np.concatenate(reference or [q[:0]]), q[a:b])
             n_s = np.where(i_s >= 0, strict_ref[np.maximum(i_s, 0)], -1)
-            for k in self._uses_shared[g]:
-                part_tree(k).improve(q[a:b], d_s, n_s)
+            for k in self._uses_boxed[g]:
+                part_tree(k).improve(q[a:b], box, d_s, n_s)
             near_s[a:b] = n_s
             if junction is not None:  # the standard nearest: the strict one or a nearer junction vertex
                 n_s = n_s.copy()
-                part_tree(junction).improve(q[a:b], d_s, n_s)
+                part_tree(junction).improve(q[a:b], box, d_s, n_s)
             near[a:b] = n_s
-        pen = (np.einsum("nd,nd->n", verts[near] - q, normals[near]) > 0) & (near >= 0)  # -1: no reference at all
         safe = np.maximum(near_s, 0)
-        pen_s = (np.einsum("nd,nd->n", verts[safe] - q, normals[safe]) > 0) & (near_s >= 0)
-        pen_s &= self._strict_query & ~self._borders[self.query_group_index, safe]
+        side_s = np.einsum("nd,nd->n", verts[safe] - q, normals[safe]) > 0
+        pen_s = side_s & (near_s >= 0) & self._strict_query & ~self._borders[self.query_group_index, safe]
+        # The standard test: the strict one's side where both have the same nearest vertex (most points).
+        other = np.flatnonzero(near != near_s)
+        side = side_s.copy()
+        side[other] = np.einsum("nd,nd->n", verts[near[other]] - q[other], normals[near[other]]) > 0
+        pen = side & (near >= 0)  # -1: no reference at all
         if hits is not None:
             hits[:] = np.where(pen, near, -1)
         if strict_hits is not None:
@@ -296,48 +331,85 @@ class PenetrationMetric:
         hits = np.full((T, self.query_ids.size), -1, np.int32) if keep_flags else None
         strict = np.zeros((T, self.query_ids.size), bool) if keep_flags else None
         chunk = 16  # skin a few frames at a time: bounded memory for long clips
-        for a in range(0, T, chunk):
-            # The sign tests need the normals' directions only: not renormalised.
-            verts, normals = self.skinner.vertices_and_normals(positions[a:a + chunk], world_rotations[a:a + chunk],
-                                                               unit=False)
-            lowest[a:a + verts.shape[0]] = verts[..., 1].min(axis=1)
-            for k in range(verts.shape[0]):
-                counts[a + k] = self._frame(verts[k], normals[k], None if hits is None else hits[a + k],
-                                            None if strict is None else strict[a + k])
+        with one_thread():  # pinned once for all the frame's trees and queries
+            for a in range(0, T, chunk):
+                # The sign tests need the normals' directions only: not renormalised.
+                verts, normals = self.skinner.vertices_and_normals(positions[a:a + chunk],
+                                                                   world_rotations[a:a + chunk], unit=False)
+                lowest[a:a + verts.shape[0]] = verts[..., 1].min(axis=1)
+                for k, frame in enumerate(self._posed(verts, normals)):
+                    counts[a + k] = self._frame(frame, None if hits is None else hits[a + k],
+                                                None if strict is None else strict[a + k])
         return counts, hits, lowest, strict
 
     def rest_floor(self) -> tuple[float, float, float]:
         """(Pen, strict Pen, limb Pen) of the character's rest pose."""
         if self._rest_result is None:
-            counts = self._frame(self.character.vertices, self.rest_normals, None)
+            counts = self._frame(next(self._posed(self.character.vertices[None], self.rest_normals[None])), None)
             self._rest_result = tuple(c / max(n, 1) for c, n in zip(counts, self.num_query))
         return self._rest_result
 
 
+@dataclass(frozen=True)
+class _PosedFrame:
+    """One posed frame as the search takes it: the vertices (V, 3) and normals (V, 3, any length: only signs
+    are used), the query points (N, 3), the used vertices ordered by part (U, 3), each part's bounding box
+    (P, 3) twice (low, high) and each group's query-point box (G, 3) twice."""
+
+    verts: np.ndarray
+    normals: np.ndarray
+    query: np.ndarray
+    by_part: np.ndarray
+    part_low: np.ndarray
+    part_high: np.ndarray
+    group_low: np.ndarray
+    group_high: np.ndarray
+
+
 class _BoxedTree:
-    """One frame's kd-tree over some vertices, searched only by the query points its bounding box may hold a
-    nearer vertex for."""
+    """One frame's kd-tree over one part's vertices (built when first searched), searched only by the query
+    points its bounding box may hold a nearer vertex for."""
 
-    def __init__(self, verts: np.ndarray, ids: np.ndarray):
-        self.ids = ids
-        points = verts[ids]
-        self.tree = PointTree(points)
-        self.low, self.high = (points.min(axis=0), points.max(axis=0)) if ids.size else (None, None)
+    def __init__(self, points: np.ndarray, ids: np.ndarray, box: tuple[np.ndarray, np.ndarray] | None):
+        self.points = points  # (M, 3)
+        self.ids = ids  # (M,) their vertex ids
+        self.low, self.high = box if box is not None else (None, None)
+        self.tree: PointTree | None = None
 
-    def improve(self, queries: np.ndarray, distance: np.ndarray, vertex: np.ndarray) -> None:
+    def improve(self, queries: np.ndarray, query_box: tuple[np.ndarray, np.ndarray], distance: np.ndarray,
+                vertex: np.ndarray) -> None:
         """Where one of these vertices is nearer to a query (N, 3) than ``distance`` (N,), or as near with a
-        lower id than ``vertex`` (N,), write its distance and id there (in place)."""
+        lower id than ``vertex`` (N,), write its distance and id there (in place); ``query_box`` bounds the
+        queries (low, high), each (3,)."""
         if self.ids.size == 0:
             return
         # Only points whose distance to the box does not exceed their best so far can have a vertex at least as
-        # near in it (the 1e-9 margin covers the box distance's rounding).
+        # near in it (the 1e-9 margin covers the box distance's rounding); first the box of all the queries.
+        gap = np.maximum(np.maximum(self.low - query_box[1], query_box[0] - self.high), 0.0)
+        if np.sqrt(gap @ gap) * (1.0 - 1e-9) > distance.max():
+            return
         gap = np.maximum(np.maximum(self.low - queries, queries - self.high), 0.0)
         maybe = np.flatnonzero(np.sqrt(np.einsum("nd,nd->n", gap, gap)) * (1.0 - 1e-9) <= distance)
+        if maybe.size == 0:
+            return
+        if self.tree is None:
+            self.tree = PointTree(self.points)
         d, i = self.tree.query(queries[maybe])
         found = self.ids[i]
         better = (d < distance[maybe]) | ((d == distance[maybe]) & (found < vertex[maybe]))
         distance[maybe[better]] = d[better]
         vertex[maybe[better]] = found[better]
+
+
+def _merged(slices: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Sorted half-open index ranges with the adjacent ones joined."""
+    out: list[tuple[int, int]] = []
+    for a, b in sorted(slices):
+        if out and out[-1][1] == a:
+            out[-1] = (out[-1][0], b)
+        else:
+            out.append((a, b))
+    return out
 
 
 _FORKED_METRIC: "PenetrationMetric | None" = None

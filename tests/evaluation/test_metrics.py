@@ -11,7 +11,7 @@ from refm_opt import quaternion as quat
 from refm_opt.kinematics import forward_kinematics
 from refm_opt.mapping.rig_mapping import map_rig
 from refm_opt.skeleton import Character, Motion
-from capsules import body_with_arm, capsule, rest_frames
+from capsules import arm_poses, body_with_arm, capsule, rest_frames
 
 
 @pytest.mark.parametrize("depth", [0.08, 0.15])
@@ -254,3 +254,40 @@ def test_frames_shared_with_forked_workers_give_the_in_process_result(demo_targe
     assert result.motion.num_frames >= 16 and one.per_frame.min() < one.per_frame.max()  # forks; frames differ
     for name in PEN_ARRAYS:
         np.testing.assert_array_equal(getattr(two, name), getattr(one, name))
+
+
+def test_parts_searched_by_box_give_the_naive_nearest(demo_target):
+    """The parts a group searches by box (``BOXED_PARTS``: the head for the limbs, the legs for the head) decide
+    the nearest vertex where they are nearest: a head in front of the left arm and a leg beside the head, the
+    left arm swung through both; the figures are the naive ones."""
+    from evaluation.penetration import BOXED_PARTS
+    from refm_opt.body_regions import PARTS
+    from refm_opt.skinning import skin_with_normals
+
+    assert "head" in BOXED_PARTS["left_arm"] and "left_leg" in BOXED_PARTS["head"]
+    sk = demo_target.skeleton
+    m = map_rig(sk)
+    spine = sk.rest_world[0][m.rig_index("Spine1")]
+    shapes = [(capsule(0.15, 0.5, 1, spine), "Spine1"),
+              (capsule(0.05, 0.3, 0, spine + [0.3, 0.0, 0.0]), "LeftArm"),
+              (capsule(0.08, 0.1, 1, spine + [0.3, 0.0, 0.12]), "Head"),  # in front of the left arm, into it
+              (capsule(0.06, 0.3, 1, spine + [0.3, 0.0, 0.27]), "LeftUpLeg")]  # beside the head
+    verts = np.concatenate([s.vertices for s, _ in shapes])
+    faces = np.concatenate([s.faces + sum(len(t.vertices) for t, _ in shapes[:i]) for i, (s, _) in enumerate(shapes)])
+    joints = np.concatenate([np.full((len(s.vertices), 1), m.rig_index(j)) for s, j in shapes])
+    ch = Character("capsules", sk, verts, faces, joints, np.ones((len(verts), 1)))
+    metric = PenetrationMetric(ch, m, workers=1)
+    rot, roots = arm_poses(sk, m, [0.0, 0.3, -0.3, 0.6])
+    pos, wrot = forward_kinematics(sk, rot, roots)
+    fast = metric.evaluate_world(pos, wrot)
+    naive = penetration_naive(metric, pos, wrot)
+    for got, want in zip((fast.per_frame, fast.per_frame_strict, fast.per_frame_limb), naive):
+        np.testing.assert_allclose(got, want, atol=1e-12)
+    # The boxed parts were where the nearest vertices are, for some points (brute force, first frame).
+    posed = skin_with_normals(ch, pos[:1], wrot[:1], metric.rest_normals)[0][0]
+    for group, part in (("left_arm", "head"), ("head", "left_leg")):
+        sets = metric.groups[group]
+        ref = np.concatenate([metric.part_index[k] for k in sets.parts if k != sets.junction])
+        d = np.linalg.norm(posed[sets.query][:, None] - posed[ref][None], axis=2)
+        assert np.any(metric.regions.parts[ref[d.argmin(axis=1)]] == PARTS.index(part)), (group, part)
+    assert fast.pen > 0 and fast.pen_strict > 0

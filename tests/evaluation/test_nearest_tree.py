@@ -62,3 +62,25 @@ def test_a_process_that_queried_trees_still_forks_workers_that_query(torch_first
     done = subprocess.run([sys.executable, "-c", script, "torch" if torch_first else "plain"], capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
+
+
+def test_one_thread_nests_and_gives_the_setting_back():
+    """A caller pins once around many trees and queries (each of which pins too): inside, the team is on one
+    thread, the inner exit leaves it so, and the outer exit gives the setting back."""
+    from evaluation.nearest_tree import _openmp_in_use, one_thread
+
+    libraries = _openmp_in_use()
+    if not libraries:
+        pytest.skip("this pykdtree build has no OpenMP")
+    before = [get() for get, _ in libraries]
+    for _, set_num_threads in libraries:
+        set_num_threads(3)
+    try:
+        with one_thread():
+            with one_thread():
+                nearest(np.eye(3), np.ones((2, 3)))
+            assert [get() for get, _ in libraries] == [1] * len(libraries)  # the inner exit kept the pin
+        assert [get() for get, _ in libraries] == [3] * len(libraries)
+    finally:
+        for (_, set_num_threads), n in zip(libraries, before):
+            set_num_threads(n)
