@@ -20,7 +20,9 @@ provider as the initial inverse Hessian (``quasi_newton_direction``), and
 try that direction's own step length first. The
 candidate after a step is ``Pi(m) = M * quatnorm(m) + (1 - M) * m0``, so
 energies never increase and non-editable joints stay bit-identical to the
-initialisation.
+initialisation. With ``sem_guard`` a candidate whose E_sem is above the
+initialisation's counts as not descending, so Sem_sim never ends below
+the start's.
 """
 
 from __future__ import annotations
@@ -55,6 +57,9 @@ class SolverConfig:
     max_step: float = 0.2  # adaptive: no step above this is tried
     backtracks: int = 6  # adaptive: at most this many shorter steps after a trial that does not descend
     memory: int = 0  # quasi-Newton: (step, gradient change) pairs kept; 0: the provider's direction alone
+    # No candidate whose E_sem (1 - Sem_sim over the window) is above the initialisation's: Sem_sim never falls
+    # below the start's, whatever E_pen gains (the line search backtracks instead). Off when E_sem is.
+    sem_guard: bool = False
 
     def __post_init__(self) -> None:
         if self.normalise not in ("rms", "max"):
@@ -157,7 +162,7 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
             reason = "zero_direction"
             break
         t_search = time.perf_counter()
-        trial = _candidates(problem, rot, d)
+        trial = _candidates(problem, rot, d, term_hist[0].get("sem") if config.sem_guard else None)
         if config.line_search == "grid":
             best, n = grid_step(trial, energy, config.step_sizes)
         else:
@@ -257,11 +262,14 @@ def quasi_newton_direction(provider: DirectionProvider, context: StepContext, pa
     return -r
 
 
-def _candidates(problem: EnergyProblem, rot: np.ndarray, d: np.ndarray):
-    """``trial(a)``: (energy, terms, rotations) of the candidate ``Pi(rot + a d)``, value only."""
+def _candidates(problem: EnergyProblem, rot: np.ndarray, d: np.ndarray, sem_ceiling: float | None = None):
+    """``trial(a)``: (energy, terms, rotations) of the candidate ``Pi(rot + a d)``, value only; an infinite
+    energy (never accepted) where its E_sem is above ``sem_ceiling`` (``SolverConfig.sem_guard``)."""
     def trial(a: float):
         cand = problem.project(rot + a * d)
         e, t, _ = problem.evaluate(cand, need_gradient=False)
+        if sem_ceiling is not None and t.get("sem", -np.inf) > sem_ceiling:
+            e = np.inf
         return e, t, cand
     return trial
 

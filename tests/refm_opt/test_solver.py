@@ -1,5 +1,7 @@
 """The projected-descent solver on the energy terms that exist so far (E_init, E_smo, E_curv)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -200,3 +202,24 @@ def test_quasi_newton_memory_beats_the_plain_direction_on_an_ill_conditioned_val
     assert memory.energy_history[-1] < 0.5 * plain.energy_history[-1]
     with pytest.raises(InputError, match="memory"):
         SolverConfig(memory=3)  # needs the adaptive line search
+
+
+def test_sem_guard_keeps_e_sem_at_most_the_initial(noisy):
+    """A valley whose E_sem term rises once the energy has fallen by more than half: unguarded, the solve ends
+    above the initial E_sem; with ``sem_guard`` it still descends, by shorter steps, and E_sem never rises."""
+    problem = _valley(noisy, 0.05, 2)
+    valley = problem.evaluate
+    e0 = valley(problem.rot0, need_gradient=False)[0]
+
+    def with_sem(rot, need_gradient=True):
+        e, terms, grad = valley(rot, need_gradient)
+        return e, {**terms, "sem": 0.01 + max(0.0, 0.5 * e0 - e)}, grad
+
+    problem.evaluate = with_sem
+    config = SolverConfig(normalise="max", line_search="adaptive", memory=3)
+    free = solve(problem, gradient_direction, config)
+    assert free.term_history[-1]["sem"] > 0.01
+    guarded = solve(problem, gradient_direction, replace(config, sem_guard=True))
+    assert guarded.steps_accepted >= 1 and guarded.energy_history[-1] < guarded.energy_history[0]
+    assert all(t["sem"] <= 0.01 for t in guarded.term_history)
+    assert guarded.energy_history[-1] > free.energy_history[-1]  # the guard costs energy here, as it should
