@@ -176,19 +176,21 @@ class PenetrationMetric:
         # vertices in a tree of its own (every other part outside it but the junction) and its junction part.
         self._uses_boxed = [[k for k in (PARTS.index(name) for name in BOXED_PARTS.get(g, ())) if k in s.parts and
                              k != s.junction] for g, s in self.groups.items()]
-        tree_parts = [[k for k in s.parts if k != s.junction and k not in uses] for s, uses in zip(sets, self._uses_boxed)]
-        self._strict_reference = [np.concatenate([self.part_index[k] for k in ks] or [np.zeros(0, np.int64)])
-                                  for ks in tree_parts]
         self._junction = [s.junction if s.junction in s.parts else None for s in sets]
         self._query_slices = np.cumsum([0] + [s.query.size for s in sets])
         # The used vertices ordered by part (each part one slice: its box by one reduction over a chunk, its
-        # points without a gather) and, per group, the slices its strict reference is made of, adjacent merged.
+        # points without a gather); per group, the slices its tree's parts take there, adjacent ones merged, and
+        # the vertex ids in that tree's order.
         filled = [k for k, idx in enumerate(self.part_index) if idx.size]
         self._part_order = np.concatenate([self.part_index[k] for k in filled] or [np.zeros(0, np.int64)])
         bounds = np.cumsum([0] + [self.part_index[k].size for k in filled])
         self._part_starts = bounds[:-1]
         self._part_slot = {k: (bounds[j], bounds[j + 1], j) for j, k in enumerate(filled)}
-        self._reference_slices = [_merged([self._part_slot[k][:2] for k in ks]) for ks in tree_parts]
+        self._reference_slices = [_merged([self._part_slot[k][:2] for k in s.parts if k != s.junction and
+                                           k not in uses and k in self._part_slot])
+                                  for s, uses in zip(sets, self._uses_boxed)]
+        self._strict_reference = [np.concatenate([self._part_order[a:b] for a, b in slices] or [np.zeros(0, np.int64)])
+                                  for slices in self._reference_slices]
         self._rest_result = None
 
     @property
