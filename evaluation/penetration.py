@@ -187,8 +187,7 @@ class PenetrationMetric:
         self._part_starts = bounds[:-1]
         self._part_slot = {k: (bounds[j], bounds[j + 1], j) for j, k in enumerate(filled)}
         self._reference_slices = [_merged([self._part_slot[k][:2] for k in s.parts if k != s.junction and
-                                           k not in uses and k in self._part_slot])
-                                  for s, uses in zip(sets, self._uses_boxed)]
+                                           k not in uses]) for s, uses in zip(sets, self._uses_boxed)]
         self._strict_reference = [np.concatenate([self._part_order[a:b] for a, b in slices] or [np.zeros(0, np.int64)])
                                   for slices in self._reference_slices]
         self._rest_result = None
@@ -229,11 +228,11 @@ class PenetrationMetric:
         near_s = np.empty(q.shape[0], np.int64)
         part_trees: dict[int, _BoxedTree] = {}  # this frame's tree of a part, built when first searched
 
-        def part_tree(k: int) -> _BoxedTree:
+        def part_tree(k: int) -> _BoxedTree:  # k: a part with vertices (every part in ``GroupSets.parts`` has)
             if k not in part_trees:
-                a, b, j = self._part_slot.get(k, (0, 0, None))
-                part_trees[k] = _BoxedTree(frame.by_part[a:b], self.part_index[k],
-                                           None if j is None else (frame.part_low[j], frame.part_high[j]))
+                a, b, j = self._part_slot[k]
+                part_trees[k] = _BoxedTree(frame.by_part[a:b], self._part_order[a:b],
+                                           (frame.part_low[j], frame.part_high[j]))
             return part_trees[k]
 
         for g, (strict_ref, junction) in enumerate(zip(self._strict_reference, self._junction)):
@@ -369,13 +368,13 @@ class _PosedFrame:
 
 
 class _BoxedTree:
-    """One frame's kd-tree over one part's vertices (built when first searched), searched only by the query
-    points its bounding box may hold a nearer vertex for."""
+    """One frame's kd-tree over one part's vertices (M > 0; built when first searched), searched only by the
+    query points its bounding box may hold a nearer vertex for."""
 
-    def __init__(self, points: np.ndarray, ids: np.ndarray, box: tuple[np.ndarray, np.ndarray] | None):
+    def __init__(self, points: np.ndarray, ids: np.ndarray, box: tuple[np.ndarray, np.ndarray]):
         self.points = points  # (M, 3)
         self.ids = ids  # (M,) their vertex ids
-        self.low, self.high = box if box is not None else (None, None)
+        self.low, self.high = box  # (3,) each
         self.tree: PointTree | None = None
 
     def improve(self, queries: np.ndarray, query_box: tuple[np.ndarray, np.ndarray], distance: np.ndarray,
@@ -383,8 +382,6 @@ class _BoxedTree:
         """Where one of these vertices is nearer to a query (N, 3) than ``distance`` (N,), or as near with a
         lower id than ``vertex`` (N,), write its distance and id there (in place); ``query_box`` bounds the
         queries (low, high), each (3,)."""
-        if self.ids.size == 0:
-            return
         # Only points whose distance to the box does not exceed their best so far can have a vertex at least as
         # near in it (the 1e-9 margin covers the box distance's rounding); first the box of all the queries.
         gap = np.maximum(np.maximum(self.low - query_box[1], query_box[0] - self.high), 0.0)
