@@ -97,7 +97,8 @@ def _turn(v: torch.Tensor, fx: torch.Tensor, fz: torch.Tensor) -> torch.Tensor:
     return torch.stack([fz * x - fx * z, y, fx * x + fz * z], dim=-1)
 
 
-def window_features(P: torch.Tensor, rest: torch.Tensor, fps: float) -> tuple[torch.Tensor, torch.Tensor]:
+def window_features(P: torch.Tensor, rest: torch.Tensor, fps: float,
+                    canonical: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
     """Features of windows of body positions (see module notes).
 
     Parameters
@@ -105,6 +106,8 @@ def window_features(P: torch.Tensor, rest: torch.Tensor, fps: float) -> tuple[to
     P : (B, T, 22, 3) tensor, metres, world positions (Y up).
     rest : (B, 22, 3) tensor, metres, rest positions of the same rigs.
     fps : frames per second of ``P``.
+    canonical : turn the motion features to the first frame's heading (False: left in the world's axes,
+        the field's ablation without the canonicaliser).
 
     Returns
     -------
@@ -113,7 +116,7 @@ def window_features(P: torch.Tensor, rest: torch.Tensor, fps: float) -> tuple[to
     """
     B, T = P.shape[:2]
     s = leg_length(rest)[:, None, None, None]  # (B, 1, 1, 1)
-    fx, fz = _heading(P[:, 0])
+    fx, fz = _heading(P[:, 0]) if canonical else (torch.zeros(B, dtype=P.dtype), torch.ones(B, dtype=P.dtype))
     rot = lambda v: _turn(v, fx, fz)
     hips = P[:, :, :1]
     rel = rot(P - hips) / s

@@ -99,6 +99,13 @@ def refine_learned(pair, initial, options):
     return refine(pair, initial, options)
 
 
+def refine_learned_direct(pair, initial, options):
+    """``--refine learned+direct``: the field's steps, then direct ones (``learned.field.refine``)."""
+    from learned.field.refine import refine_learned as refine
+
+    return refine(pair, initial, options, with_direct=True)
+
+
 def default_semantic_model():
     """The packaged encoder (loaded once)."""
     from learned.semantic import shipped_semantic_model
@@ -114,6 +121,7 @@ def register(registry: Registry) -> None:
     registry.commands["train-field"] = ("build the refinement field's samples and train it", configure_train_field,
                                         run_train_field)
     registry.refiners["learned"] = refine_learned
+    registry.refiners["learned+direct"] = refine_learned_direct
     from learned.shipped import shipped_encoder_path
 
     weights = shipped_encoder_path()

@@ -212,7 +212,7 @@ def demo_files() -> tuple[Path, Path]:
 
 
 DEMO_METHODS = (("copy", "copy", "none"), ("copy+direct", "copy", "direct"), ("ik", "ik", "none"),
-                ("ik+direct", "ik", "direct"))
+                ("ik+direct", "ik", "direct"), ("ik+learned", "ik", "learned"))
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -220,17 +220,24 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     from refm_opt.io.atomic import atomic_write_text
     from refm_opt.io.loaders import load_clip, load_target
-    from refm_opt.pipeline import RetargetOptions, retarget, write_motion
+    from refm_opt.pipeline import REFINERS, RetargetOptions, retarget, write_motion
 
     clip_path, character_path = demo_files()
     out = Path(args.output)
     clip, target = load_clip(clip_path), load_target(character_path)
-    print("demo: CMU 02_01 walk (embedded) onto an MPFB2 character (embedded), four methods side by side")
+    methods = [m for m in DEMO_METHODS if m[2] in REFINERS.names()]  # learned: with the learned package
+    print(f"demo: CMU 02_01 walk (embedded) onto an MPFB2 character (embedded), {len(methods)} methods side by side")
     rows, written = [], []
     sem_note = "not used"
-    for name, init, refine in DEMO_METHODS:
+    for name, init, refine in methods:
         t0 = time.perf_counter()
-        result = retarget(clip, target, RetargetOptions(init=init, refine=refine), with_metrics=True)
+        try:
+            result = retarget(clip, target, RetargetOptions(init=init, refine=refine), with_metrics=True)
+        except InputError as e:
+            if refine != "learned":
+                raise
+            print(f"{name}: skipped ({e})")  # no field installed, or one trained for another encoder or energy
+            continue
         elapsed = time.perf_counter() - t0 - result.report["timings_s"].get("metrics", 0.0)
         stem = "walk_on_average" + ("" if name == "copy" else "_" + name.replace("+", "_"))
         paths = [out / f"{stem}.bvh", out / f"{stem}.glb"]

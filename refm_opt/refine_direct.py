@@ -187,19 +187,32 @@ def direct_problem(pair: RigPair, motion: Motion, config: DirectConfig, term,
                          semantic, sem_target, freedom=freedom)
 
 
+def clip_problem(pair: RigPair, motion: Motion, config: DirectConfig) -> EnergyProblem:
+    """The energy of a whole clip as one window at its own rate, set up as ``refine_direct`` sets up a window
+    (its E_pen term, E_sem on the source's frames, contact hold): for solving many clips together."""
+    with_pen = config.energy.pen > 0 and pair.target.character is not None
+    term = pen_term_for(pair.target.character, pair.target.mapping, config.pen) if with_pen else None
+    sem, _ = semantic_model(pair, motion, config.energy)
+    freedom, _ = solve_freedom(pair, motion, config, motion.fps, motion.num_frames)
+    return direct_problem(pair, motion, config, term, sem, pair.source.motion if sem is not None else None,
+                          None if freedom is None else freedom.window(0, motion.num_frames))
+
+
 def direction_provider(motion: Motion, config: DirectConfig):
     """The smoothed-gradient provider of ``config`` at the clip's frame rate."""
     return SmoothedGradient(config.temporal_sigma_s * motion.fps)
 
 
-def _solve_window(pair: RigPair, motion: Motion, config: DirectConfig, term, sem, source, freedom, provider_for=None):
+def _solve_window(pair: RigPair, motion: Motion, config: DirectConfig, term, sem, source, freedom, provider_for=None,
+                  solve_fn=solve):
     problem = direct_problem(pair, motion, config, term, sem, source, freedom)
     provider = direction_provider(motion, config) if provider_for is None else provider_for(motion)
-    return solve(problem, provider, config.solver)
+    return solve_fn(problem, provider, config.solver)
 
 
-def _solve_windows(pair: RigPair, motion: Motion, source_part, config: DirectConfig,
-                   term, sem, freedom: LegFreedom | None, provider_for=None) -> tuple[np.ndarray, list, list[tuple[int, int]]]:
+def _solve_windows(pair: RigPair, motion: Motion, source_part, config: DirectConfig, term, sem,
+                   freedom: LegFreedom | None, provider_for=None,
+                   solve_fn=solve) -> tuple[np.ndarray, list, list[tuple[int, int]]]:
     """Refined rotations (T, J, 4) of ``motion`` by overlapping windows, the solver results and the windows.
 
     ``source_part(a, b)``: the source frames of ``motion``'s frames ``a:b`` (E_sem's), or None;
@@ -217,7 +230,7 @@ def _solve_windows(pair: RigPair, motion: Motion, source_part, config: DirectCon
         bar = progress_bar(total=len(windows), desc="refine direct", unit="window", leave=False)
     try:
         for k, res in enumerate(_window_results(pair, motion, source_part, config, term, sem, freedom, windows,
-                                                provider_for)):
+                                                provider_for, solve_fn)):
             a, b = windows[k]
             if bar is not None:
                 bar.update(1)
@@ -246,20 +259,20 @@ def _solve_windows(pair: RigPair, motion: Motion, source_part, config: DirectCon
     return rot, results, windows
 
 
-def _window_results(pair: RigPair, motion: Motion, source_part, config: DirectConfig,
-                    term, sem, freedom: LegFreedom | None, windows: list[tuple[int, int]], provider_for=None):
+def _window_results(pair: RigPair, motion: Motion, source_part, config: DirectConfig, term, sem,
+                    freedom: LegFreedom | None, windows: list[tuple[int, int]], provider_for=None, solve_fn=solve):
     """The solver result of every window, in order: in this process, or by worker processes (module notes);
-    with ``provider_for`` (window motion -> direction provider) always in this process.
+    with ``provider_for`` (window motion -> direction provider) or another ``solve_fn`` always in this process.
 
     Workers get at most ``IN_FLIGHT`` windows each ahead of the results taken, so the source parts made for
     them (``source_part``) stay few on long clips.
     """
-    jobs = 1 if provider_for is not None else _worker_count(config, len(windows))
+    jobs = 1 if provider_for is not None or solve_fn is not solve else _worker_count(config, len(windows))
     part = lambda a, b: None if freedom is None else freedom.window(a, b)  # noqa: E731
     if jobs <= 1:
         for a, b in windows:
             yield _solve_window(pair, motion.frames(a, b), config, term, sem, source_part(a, b), part(a, b),
-                                provider_for)
+                                provider_for, solve_fn)
         return
     bare = replace(pair, source=replace(pair.source, motion=None), target=replace(pair.target, motion=None))
     ctx = multiprocessing.get_context("spawn")
@@ -326,11 +339,13 @@ def solve_freedom(pair: RigPair, motion: Motion, config: DirectConfig, solve_fps
 
 
 def refine_direct(pair: RigPair, motion: Motion, config: DirectConfig | None = None,
-                  provider_for=None) -> tuple[Motion, dict]:
+                  provider_for=None, solve_fn=solve) -> tuple[Motion, dict]:
     """Refine ``motion`` (on the target skeleton) by the direct solver; returns it and the report's ``energy``.
 
     ``provider_for``: window motion -> the solver's direction provider (default: the smoothed gradient,
-    ``direction_provider``), e.g. the learned field's; its windows are solved in this process.
+    ``direction_provider``), e.g. the learned field's; ``solve_fn``: (problem, provider, solver config) ->
+    ``SolveResult`` (default ``solver.solve``), e.g. ``solver.solve_converged``'s reference. With either,
+    the windows are solved in this process.
 
     Returns
     -------
@@ -344,7 +359,7 @@ def refine_direct(pair: RigPair, motion: Motion, config: DirectConfig | None = N
     energy = config.energy
     rate = config.solve_fps if motion.fps > config.solve_fps + 1e-9 else None
     solve_frames = motion.num_frames if rate is None else resampled_length(motion.num_frames, motion.fps, rate)
-    in_process = provider_for is not None or _worker_count(
+    in_process = provider_for is not None or solve_fn is not solve or _worker_count(
         config, len(_windows(solve_frames, config.window_frames, config.overlap_frames))) == 1
     with_pen = energy.pen > 0 and pair.target.character is not None
     # Workers build their own E_pen term: the caller builds (and forks a worker for) one only to solve here.
@@ -357,10 +372,12 @@ def refine_direct(pair: RigPair, motion: Motion, config: DirectConfig | None = N
     freedom, hold_note = solve_freedom(pair, motion, config, solve_fps, solve_frames)
     if rate is not None:
         low = resample(motion, rate)
-        low_rot, results, windows = _solve_windows(pair, low, source_part, config, term, sem, freedom, provider_for)
+        low_rot, results, windows = _solve_windows(pair, low, source_part, config, term, sem, freedom, provider_for,
+                                                   solve_fn)
         rot = _carry_back(motion, low.rotations, low_rot, rate)
     else:
-        rot, results, windows = _solve_windows(pair, motion, source_part, config, term, sem, freedom, provider_for)
+        rot, results, windows = _solve_windows(pair, motion, source_part, config, term, sem, freedom, provider_for,
+                                               solve_fn)
     out = Motion(rot, motion.root_translation, motion.fps, motion.joint_translations)
     log.info("direct: %d window(s) at %g fps, mask %s, E_pen %s, E_sem %s; %d steps accepted in all, stops %s",
              len(results), solve_fps, config.mask, config.pen.formulation if with_pen else "off", sem_note,

@@ -22,7 +22,9 @@ candidate after a step is ``Pi(m) = M * quatnorm(m) + (1 - M) * m0``, so
 energies never increase and non-editable joints stay bit-identical to the
 initialisation. With ``sem_guard`` a candidate whose E_sem is above the
 initialisation's counts as not descending, so Sem_sim never ends below
-the start's.
+the start's. A solve is a ``Descent`` advanced step by step: ``solve``
+drives one, ``solve_batch`` many in lockstep with one directions call per
+step for all of them (a learned field's batched forward).
 """
 
 from __future__ import annotations
@@ -140,60 +142,114 @@ class SolveResult:
         return len(self.step_sizes)
 
 
-def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_direction,
-          config: SolverConfig = SolverConfig()) -> SolveResult:
-    """Refine ``problem.initial`` by projected descent with line search (see module notes)."""
-    t0 = time.perf_counter()
-    with_gradient = bool(provider.needs_gradient)
-    rot = problem.project(problem.rot0)
-    energy, terms, grad = problem.evaluate(rot, need_gradient=with_gradient)
-    energies, term_hist, accepted = [energy], [terms], []
-    reason = "max_steps"
-    n_evals = 1
-    line_search = 0.0
-    pairs: list[tuple[np.ndarray, np.ndarray, float]] = []  # quasi-Newton memory (s, y, 1 / s.y)
-    weight = step_weight(problem)
-    for step in range(config.steps):
-        context = StepContext(step, rot, grad, problem.initial, problem.skeleton, problem.mapping,
-                              problem.editable_mask, problem.sem_target)
-        d = quasi_newton_direction(provider, context, pairs, weight) if pairs else provider(context)
-        d, scale = step_direction(problem, rot, d, config.normalise)
+class Descent:
+    """One solve's state, advanced a step at a time: ``solve`` drives one, ``solve_batch`` many in lockstep.
+
+    ``direction()`` is the provider's direction at the current step (the quasi-Newton one with ``memory``);
+    ``advance(d)`` searches a step along the provider-style direction ``d`` (T, J, 4) and takes it, or stops;
+    ``done`` says whether it stopped; ``result()`` is the ``SolveResult``.
+    """
+
+    def __init__(self, problem: EnergyProblem, provider: DirectionProvider, config: SolverConfig,
+                 start: np.ndarray | None = None):
+        self.t0 = time.perf_counter()
+        self.problem, self.provider, self.config = problem, provider, config
+        self.with_gradient = bool(provider.needs_gradient)
+        self.rot = problem.project(problem.rot0 if start is None else start)
+        self.energy, terms, self.grad = problem.evaluate(self.rot, need_gradient=self.with_gradient)
+        self.energies, self.term_hist, self.accepted = [self.energy], [terms], []
+        self.reason = "max_steps"
+        self.n_evals = 1
+        self.line_search = 0.0
+        self.pairs: list[tuple[np.ndarray, np.ndarray, float]] = []  # quasi-Newton memory (s, y, 1 / s.y)
+        self.weight = step_weight(problem)
+        self.step = 0
+        self.done = config.steps <= 0
+
+    def context(self) -> StepContext:
+        """The provider's view of the current step."""
+        p = self.problem
+        return StepContext(self.step, self.rot, self.grad, p.initial, p.skeleton, p.mapping, p.editable_mask,
+                           p.sem_target)
+
+    def direction(self) -> np.ndarray:
+        """The provider's direction (T, J, 4) at the current step, the quasi-Newton one once there is memory."""
+        context = self.context()
+        return quasi_newton_direction(self.provider, context, self.pairs, self.weight) if self.pairs \
+            else self.provider(context)
+
+    def advance(self, direction: np.ndarray) -> None:
+        """Search a step along ``direction`` (projected and normalised here) and take it, or stop."""
+        problem, config = self.problem, self.config
+        d, scale = step_direction(problem, self.rot, direction, config.normalise)
         if d is None:
-            reason = "zero_direction"
-            break
+            self.reason, self.done = "zero_direction", True
+            return
         t_search = time.perf_counter()
-        trial = _candidates(problem, rot, d, term_hist[0].get("sem") if config.sem_guard else None)
+        trial = _candidates(problem, self.rot, d, self.term_hist[0].get("sem") if config.sem_guard else None)
         if config.line_search == "grid":
-            best, n = grid_step(trial, energy, config.step_sizes)
+            best, n = grid_step(trial, self.energy, config.step_sizes)
         else:
-            slope = float(np.sum(grad * d)) if grad is not None else None
-            if pairs:  # the quasi-Newton step's own length first: a = 1 in its units is ``scale`` in these
+            slope = float(np.sum(self.grad * d)) if self.grad is not None else None
+            if self.pairs:  # the quasi-Newton step's own length first: a = 1 in its units is ``scale`` in these
                 first = float(np.clip(scale, config.min_step, config.max_step))
             else:
-                first = config.initial_step if not accepted else min(config.max_step, GROWTH * accepted[-1])
-            best, n = adaptive_step(trial, energy, slope, first, config)
-        n_evals += n
-        line_search += time.perf_counter() - t_search
+                first = config.initial_step if not self.accepted else min(config.max_step, GROWTH * self.accepted[-1])
+            best, n = adaptive_step(trial, self.energy, slope, first, config)
+        self.n_evals += n
+        self.line_search += time.perf_counter() - t_search
         if best is None:
-            reason = "no_improvement"
-            break
-        energy, terms, new_rot, a = best
-        if with_gradient and step + 1 < config.steps:  # the last step's gradient would go unused
+            self.reason, self.done = "no_improvement", True
+            return
+        self.energy, terms, new_rot, a = best
+        if self.with_gradient and self.step + 1 < config.steps:  # the last step's gradient would go unused
             _, _, new_grad = problem.evaluate(new_rot)
-            n_evals += 1
+            self.n_evals += 1
             if config.memory:
-                pairs = _remember(pairs, rot, grad, new_rot, new_grad, weight, config.memory)
-            grad = new_grad
-        rot = new_rot
-        energies.append(energy)
-        term_hist.append(terms)
-        accepted.append(a)
-    m0 = problem.initial
-    motion = Motion(rot, m0.root_translation, m0.fps, m0.joint_translations)
-    log.debug("solve %d frames: steps %s, energy %.6g -> %.6g, %s, %d evaluations, %.3f s", m0.num_frames,
-              accepted, energies[0], energies[-1], reason, n_evals, time.perf_counter() - t0)
-    return SolveResult(motion, energies, term_hist, accepted, reason,
-                       {"total": time.perf_counter() - t0, "energy_evaluations": n_evals, "line_search": line_search})
+                self.pairs = _remember(self.pairs, self.rot, self.grad, new_rot, new_grad, self.weight, config.memory)
+            self.grad = new_grad
+        self.rot = new_rot
+        self.energies.append(self.energy)
+        self.term_hist.append(terms)
+        self.accepted.append(a)
+        self.step += 1
+        self.done = self.step >= config.steps
+
+    def result(self) -> SolveResult:
+        m0 = self.problem.initial
+        motion = Motion(self.rot, m0.root_translation, m0.fps, m0.joint_translations)
+        total = time.perf_counter() - self.t0
+        log.debug("solve %d frames: steps %s, energy %.6g -> %.6g, %s, %d evaluations, %.3f s", m0.num_frames,
+                  self.accepted, self.energies[0], self.energies[-1], self.reason, self.n_evals, total)
+        return SolveResult(motion, self.energies, self.term_hist, self.accepted, self.reason,
+                           {"total": total, "energy_evaluations": self.n_evals, "line_search": self.line_search})
+
+
+def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_direction,
+          config: SolverConfig = SolverConfig(), start: np.ndarray | None = None) -> SolveResult:
+    """Refine ``problem.initial`` by projected descent with line search (see module notes); from ``start``
+    ((T, J, 4) rotations, e.g. another solve's result) where given, else from the initialisation."""
+    descent = Descent(problem, provider, config, start)
+    while not descent.done:
+        descent.advance(descent.direction())
+    return descent.result()
+
+
+def solve_batch(problems: list[EnergyProblem], directions, config: SolverConfig = SolverConfig()) -> list[SolveResult]:
+    """``solve`` of many problems in lockstep, their directions from one call per step:
+    ``directions([(k, context), ...]) -> [(T_k, J_k, 4), ...]`` for the index in ``problems`` and the
+    ``StepContext`` of each problem still descending (e.g. one batched forward of a learned field).
+    ``directions`` needs no gradient (``needs_gradient`` False), so no gradient is evaluated and a
+    quasi-Newton memory stays empty; each problem's steps, line search and stop are ``solve``'s."""
+    if getattr(directions, "needs_gradient", True):
+        raise InputError("solve_batch takes directions that need no gradient")
+    descents = [Descent(p, directions, config) for p in problems]
+    active = [k for k, d in enumerate(descents) if not d.done]
+    while active:
+        for k, d in zip(active, directions([(k, descents[k].context()) for k in active])):
+            descents[k].advance(d)
+        active = [k for k in active if not descents[k].done]
+    return [d.result() for d in descents]
 
 
 def step_direction(problem: EnergyProblem, rot: np.ndarray, d: np.ndarray,

@@ -3,13 +3,14 @@
 Pairs: every training clip of the shared data (the encoder's clip split: ``training_set.clip_splits``)
 x ``BODIES_PER_CLIP`` (12) of the ``--bodies`` training characters with meshes (the 8 MPFB2 presets and
 random mixes, ``character_pool.character_pool``), taken in turn so that every character gets a share of
-the clips, x both initialisations; held out: the encoder's test clips x the characters the encoder never
-saw (the Quaternius ones, ``presets=False``). ``--windows`` windows per
-pair (``samples.SampleConfig``). ``--quick`` uses the embedded demo clip and character (a few windows, a
-tiny field): the command's path end to end in well under a minute. Under ``torchrun`` (e.g.
-``torchrun --nproc-per-node 2 -m refm_opt.cli train-field -o DIR``) the processes join one group: rank 0
-builds the samples, every rank trains on its share of the batches (``train``). The samples are cached
-(``--cache``, default ``OUTPUT/samples``) and training resumes from ``OUTPUT/resume.pt``;
+the clips, x both initialisations (``--pairs N``: N of them, spread over the list); held out: the
+encoder's test clips x the characters the encoder never saw (the Quaternius ones, ``presets=False``).
+``--windows`` windows per pair (``samples.SampleConfig``); ``--target`` the direction imitated
+(``samples``: the solver's own, the raw gradient, or the flow toward a capped converged solve).
+``--quick`` uses the embedded demo clip and character (a few windows, a tiny field): the command's path
+end to end in well under a minute. Under ``torchrun`` (e.g. ``torchrun --nproc-per-node 2 -m refm_opt.cli train-field -o DIR``)
+the processes join one group: rank 0 builds the samples, every rank trains on its share of the batches
+(``train``). The samples are cached (``--cache``, default ``OUTPUT/samples``) and training resumes from ``OUTPUT/resume.pt``;
 ``--install`` copies the trained field over the packaged one (``learned.shipped.shipped_field_path``).
 """
 
@@ -27,6 +28,7 @@ from refm_opt.errors import InputError
 from refm_opt.io.loaders import LoadedTarget, load_target
 
 QUICK_FIELD = dict(blocks=1, hidden=32, heads=2, mlp=64)
+QUICK_FLOW = dict(flow_descent=2, flow_lbfgs=3)  # --quick --target flow: a token capped solve
 BODIES_PER_CLIP = 12  # training characters per (training clip, initialisation)
 PRESET_COUNT = 8  # the MPFB2 presets, the first training characters
 
@@ -35,8 +37,11 @@ def configure_train_field(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", required=True, help="output folder (field, resume state, summary)")
     p.add_argument("--data", help="shared data folder (default: $REFM_DATA or ../shared/data)")
     p.add_argument("--cache", help="sample cache folder (default: OUTPUT/samples)")
-    p.add_argument("--target", default="gradient", choices=("gradient", "raw"),
-                   help="the direction imitated: the direct solver's own (default) or the raw projected gradient")
+    p.add_argument("--target", default="gradient", choices=("gradient", "raw", "flow"),
+                   help="the direction imitated: the direct solver's own (default), the raw projected gradient, or "
+                        "the flow toward a capped converged solve (learned.field.samples)")
+    p.add_argument("--pairs", type=int, help="train on this many of the training pairs, spread over them (default "
+                                             "all; flow samples cost a capped converged solve each)")
     p.add_argument("--config", default="small", choices=("small", "report"), help="the field's size")
     p.add_argument("--epochs", type=int, help="override the number of epochs")
     p.add_argument("--windows", type=int, default=1, help="windows drawn per (clip, character, init)")
@@ -49,7 +54,7 @@ def configure_train_field(p: argparse.ArgumentParser) -> None:
     p.add_argument("--install", action="store_true", help="copy the trained field over the packaged one")
 
 
-def _pairs(args: argparse.Namespace):
+def field_pairs(args: argparse.Namespace):
     """(train pairs, held-out pairs, characters by path)."""
     from learned.field.samples import SamplePair
 
@@ -62,8 +67,10 @@ def _pairs(args: argparse.Namespace):
         return pairs[1:3] + pairs[4:], [pairs[0], pairs[3]], chars
     from learned.character_pool import character_pool
     from learned.training_set import clip_splits
-    from refm_opt.data_paths import shared_clips, shared_data
+    from refm_opt.data_paths import shared_clips, shared_data, spread
 
+    if args.pairs is not None and args.pairs < 1:
+        raise InputError(f"--pairs must be at least 1, got {args.pairs}")
     if args.bodies < BODIES_PER_CLIP:
         raise InputError(f"--bodies must be at least {BODIES_PER_CLIP}, got {args.bodies}")
     data = shared_data(args.data)
@@ -72,7 +79,7 @@ def _pairs(args: argparse.Namespace):
     heldout_chars = _by_path(character_pool(data, 0, presets=False))
     train_clips = sorted(c for c in splits if splits[c] == "train")
     test_clips = sorted(c for c in splits if splits[c] == "test")
-    return (_clip_pairs(train_clips, list(train_chars), BODIES_PER_CLIP),
+    return (spread(_clip_pairs(train_clips, list(train_chars), BODIES_PER_CLIP), args.pairs),
             _clip_pairs(test_clips, list(heldout_chars), len(heldout_chars)), {**train_chars, **heldout_chars})
 
 
@@ -98,23 +105,26 @@ def _build_part(part: list) -> list:
     """Worker side: one target's pairs (the characters come with the fork)."""
     from learned.field.samples import build_samples
 
-    return build_samples(part, _POOL["chars"], _POOL["cache"], _POOL["config"], encoder=_POOL["encoder"], progress=False)
+    return build_samples(part, _POOL["chars"], _POOL["cache"], _POOL["config"], _POOL["direct"], _POOL["encoder"],
+                         progress=False)
 
 
-def build_all(pairs: list, chars: dict, cache: Path, config, encoder: str | None, jobs: int) -> list[Path]:
-    """The sample files of ``pairs``, built by ``jobs`` forked processes (pairs grouped by target)."""
+def build_all(pairs: list, chars: dict, cache: Path, config, encoder: str | None, jobs: int, direct=None) -> list[Path]:
+    """The sample files of ``pairs``, built by ``jobs`` forked processes (pairs grouped by target), imitating
+    ``direct`` (a ``DirectConfig``; default the default one)."""
     from learned.field.samples import build_samples, check_manifest, manifest_for
     from refm_opt.progress import progress_bar
     from refm_opt.refine_direct import DirectConfig
 
+    direct = direct or DirectConfig()
     if jobs <= 1 or len(pairs) < 8:
-        return build_samples(pairs, chars, cache, config, encoder=encoder)
-    check_manifest(cache, manifest_for(config, DirectConfig(), encoder))
+        return build_samples(pairs, chars, cache, config, direct, encoder)
+    check_manifest(cache, manifest_for(config, direct, encoder))
     by_target: dict[str, list] = {}
     for pair in pairs:
         by_target.setdefault(pair.target, []).append(pair)
     parts = [group[a:a + 16] for group in by_target.values() for a in range(0, len(group), 16)]
-    _POOL.update(chars=chars, cache=cache, config=config, encoder=encoder)
+    _POOL.update(chars=chars, cache=cache, config=config, direct=direct, encoder=encoder)
     files = []
     with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as pool:
         bar = progress_bar(total=len(pairs), desc="field samples", unit="pair")
@@ -155,8 +165,9 @@ def run_train_field(args: argparse.Namespace) -> int:
     from refm_opt.plugins import registry
 
     out = Path(args.output)
-    train_pairs, heldout_pairs, chars = _pairs(args)
-    sample_config = SampleConfig(target=args.target, window_frames=32 if args.quick else 64, windows=args.windows)
+    train_pairs, heldout_pairs, chars = field_pairs(args)
+    sample_config = SampleConfig(target=args.target, window_frames=32 if args.quick else 64, windows=args.windows,
+                                 **(QUICK_FLOW if args.quick else {}))
     field_config = FieldConfig(**QUICK_FIELD) if args.quick else CONFIGS[args.config]
     train_config = FieldTrainConfig(epochs=3, batch=4) if args.quick else FieldTrainConfig()
     if args.epochs is not None:

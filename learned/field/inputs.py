@@ -88,16 +88,17 @@ def target_descriptor(character: Character, mapping: RigMapping) -> TargetDescri
 
 
 def step_tokens(descriptor: TargetDescriptor, skeleton: Skeleton, rotations: np.ndarray, initial: np.ndarray,
-                root: np.ndarray, fps: float, editable: np.ndarray) -> torch.Tensor:
+                root: np.ndarray, fps: float, editable: np.ndarray, canonical: bool = True) -> torch.Tensor:
     """(T, 22, 14) float32 tokens of the current motion (module notes).
 
     rotations, initial : (T, J, 4) current and initial local rotations of the rig. root : (T, 3) metres.
     editable : (J,) bool, the joints the solver may change.
+    canonical : motion features turned to the first frame's heading (False: the ablation without it).
     """
     pos, _ = forward_kinematics(skeleton, rotations, root)
     P = torch.as_tensor(pos[:, descriptor.joints], dtype=torch.float32)[None]
     rest = torch.as_tensor(descriptor.rest, dtype=torch.float32)[None]
-    motion, _ = window_features(P, rest, fps)
+    motion, _ = window_features(P, rest, fps, canonical)
     j = descriptor.joints
     change = quat.multiply(rotations[:, j], quat.conjugate(initial[:, j]))
     change = np.where(change[..., :1] < 0, -change, change)

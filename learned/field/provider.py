@@ -32,7 +32,8 @@ def field_directions(descriptor: TargetDescriptor, raw: np.ndarray, rotations: n
 def _inputs(field: RefinementField, descriptor: TargetDescriptor, context: StepContext):
     """(tokens (T, 22, 14), condition (22, 7), embedding (D,)) of one step."""
     tokens = step_tokens(descriptor, context.skeleton, context.rotations, context.initial.rotations,
-                         context.initial.root_translation, context.initial.fps, context.editable_mask)
+                         context.initial.root_translation, context.initial.fps, context.editable_mask,
+                         field.cfg.canonical)
     if context.source_embeddings is None:
         embedding = torch.zeros(field.cfg.embed_dim)
     else:

@@ -11,7 +11,10 @@ eta = 0.05), where the target ``u_i`` is
 - ``gradient`` (default): the direct solver's own direction, its provider (the time-smoothed negative
   gradient) made into a step direction by ``solver.step_direction`` (tangent, mask, contact hold,
   normalised as the solver normalises): the field imitates the baseline it is compared with;
-- ``raw``: the report's ``Norm(P[-grad E])``, the unsmoothed projected gradient through the same steps.
+- ``raw``: the report's ``Norm(P[-grad E])``, the unsmoothed projected gradient through the same steps;
+- ``flow``: toward the optimum, ``Norm(P[m* - m_i])`` through the same steps, where ``m*`` is the window's
+  capped converged solve (``solver.solve_converged`` with the direct solver's provider, ``flow_descent``
+  descent steps then ``flow_lbfgs`` L-BFGS iterations; a full one costs tens of seconds per window).
 
 Each state stores float16 tokens (``inputs.step_tokens``, (W, 22, 14)), the body joints' rotations
 and target directions ((W, 22, 4) each, float32), the step index and the source embedding (the mean
@@ -39,12 +42,12 @@ from refm_opt.io.loaders import LoadedTarget, load_clip
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.progress import progress_bar
 from refm_opt.refine_direct import DirectConfig, direct_problem, direction_provider, semantic_model, solve_freedom
-from refm_opt.solver import StepContext, step_direction
+from refm_opt.solver import StepContext, solve_converged, step_direction
 
 from learned.field.inputs import step_tokens, target_descriptor
 from learned.field.model import FieldConfig
 
-TARGETS = ("gradient", "raw")
+TARGETS = ("gradient", "raw", "flow")
 
 
 @dataclass(frozen=True)
@@ -57,6 +60,9 @@ class SampleConfig:
     windows: int = 1  # windows drawn per pair (fewer where the clip is short)
     fps: float = 60.0  # the retargeting's rate (the direct solver's solve rate)
     target: str = "gradient"
+    flow_descent: int = 20  # flow: the capped converged solve's descent steps
+    flow_lbfgs: int = 30  # flow: and its L-BFGS iterations
+    canonical: bool = True  # tokens turned to the window's first heading (``FieldConfig.canonical``)
 
     def __post_init__(self) -> None:
         if self.target not in TARGETS:
@@ -88,10 +94,20 @@ def manifest_for(config: SampleConfig, direct: DirectConfig, encoder: str | None
             "encoder": encoder, "energy_revision": ENERGY_REVISION}
 
 
-def _target_direction(problem, rot, grad, provider, step: int, config: SampleConfig, normalise: str):
-    context = StepContext(step, rot, grad, problem.initial, problem.skeleton, problem.mapping,
-                          problem.editable_mask, problem.sem_target)
-    raw = provider(context) if config.target == "gradient" else -grad
+def flow_optimum(problem, provider, config: SampleConfig) -> np.ndarray:
+    """(T, J, 4) rotations of the capped converged solve of ``problem`` (the flow target's ``m*``)."""
+    return solve_converged(problem, provider, config.flow_descent, config.flow_lbfgs).motion.rotations
+
+
+def _target_direction(problem, rot, grad, provider, step: int, config: SampleConfig, normalise: str,
+                      optimum: np.ndarray | None):
+    if config.target == "flow":  # m* - m with m*'s quaternions on m's side (q and -q are one rotation)
+        raw = optimum * np.where(np.sum(optimum * rot, axis=-1, keepdims=True) < 0, -1.0, 1.0) - rot
+    elif config.target == "gradient":
+        raw = provider(StepContext(step, rot, grad, problem.initial, problem.skeleton, problem.mapping,
+                                   problem.editable_mask, problem.sem_target))
+    else:
+        raw = -grad
     return step_direction(problem, rot, raw, normalise)[0]
 
 
@@ -121,13 +137,14 @@ def pair_samples(pair: SamplePair, target: LoadedTarget, config: SampleConfig,
                      else np.asarray(problem.sem_target).mean(axis=1))
         editable = descriptor.direct & problem.editable_mask[joints]
         rot = problem.project(problem.rot0)
+        optimum = flow_optimum(problem, provider, config) if config.target == "flow" else None
         for step in range(config.states):
-            _, _, grad = problem.evaluate(rot)
-            d = _target_direction(problem, rot, grad, provider, step, config, direct.solver.normalise)
+            _, _, grad = (None, None, None) if config.target == "flow" else problem.evaluate(rot)
+            d = _target_direction(problem, rot, grad, provider, step, config, direct.solver.normalise, optimum)
             if d is None:
                 break
             states["tokens"].append(step_tokens(descriptor, problem.skeleton, rot, problem.rot0, window.root_translation,
-                                                window.fps, problem.editable_mask).numpy().astype(np.float16))
+                                                window.fps, problem.editable_mask, config.canonical).numpy().astype(np.float16))
             states["rotations"].append(rot[:, joints].astype(np.float32))
             states["targets"].append(d[:, joints].astype(np.float32))
             states["steps"].append(step)

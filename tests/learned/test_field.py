@@ -14,7 +14,8 @@ from refm_opt.energy.config import EnergyConfig
 from refm_opt.energy.problem import editable_joints
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.skeleton import Motion
-from refm_opt.solver import SolverConfig, StepContext, solve
+from refm_opt.errors import InputError
+from refm_opt.solver import SolverConfig, StepContext, gradient_direction, solve
 
 TINY = FieldConfig(blocks=2, hidden=32, heads=2, mlp=64)
 
@@ -90,3 +91,40 @@ def test_one_forward_for_many_clips_gives_each_clip_its_own_directions(rig_and_m
     together = batch_directions(field, [(descriptor, c) for c in contexts])
     for c, d in zip(contexts, together):
         np.testing.assert_allclose(d, FieldDirection(field, descriptor)(c), atol=1e-6)
+
+
+def test_a_lockstep_batch_solve_is_each_clip_solved_alone_with_one_call_per_step(rig_and_motion):
+    from refm_opt.solver import solve_batch
+
+    rig, noisy = rig_and_motion
+    # Toward the smooth clip the noise was added to: a descent direction of E_smo that needs no gradient.
+    smooth = noisy.rotations.copy()
+    smooth[1:-1] = quat.normalize(noisy.rotations[:-2] + noisy.rotations[1:-1] + noisy.rotations[2:])
+    clips = [noisy, Motion(quat.normalize(noisy.rotations + 0.02), noisy.root_translation, noisy.fps)]
+
+    class TowardSmooth:
+        needs_gradient = False
+
+        def __call__(self, context):
+            return smooth - context.rotations
+
+    calls = []
+
+    def directions(contexts):
+        calls.append(len(contexts))
+        return [TowardSmooth()(c) for _, c in contexts]
+
+    directions.needs_gradient = False
+    config = SolverConfig(steps=3)
+    problems = [CountingProblem(rig.skeleton, rig.mapping, m, EnergyConfig(smo=1.0), units="raw") for m in clips]
+    together = solve_batch(problems, directions, config)
+    assert sum(p.counts[True] for p in problems) == 0
+    assert all(r.steps_accepted >= 1 for r in together)
+    assert len(calls) == max(r.steps_accepted + (r.stop_reason != "max_steps") for r in together) and calls[0] == 2
+    for m, r in zip(clips, together):
+        alone = solve(CountingProblem(rig.skeleton, rig.mapping, m, EnergyConfig(smo=1.0), units="raw"),
+                      TowardSmooth(), config)
+        assert r.step_sizes == alone.step_sizes and r.stop_reason == alone.stop_reason
+        np.testing.assert_array_equal(r.motion.rotations, alone.motion.rotations)
+    with pytest.raises(InputError, match="no gradient"):
+        solve_batch(problems, gradient_direction, config)

@@ -45,3 +45,42 @@ def test_a_field_for_another_encoder_or_energy_is_refused(initial, tmp_path, mon
                        _field(tmp_path / "c", registry().versions.get("semantic_encoder"), revision=1))
     with pytest.raises(InputError, match="no trained refinement field is installed"):
         refine_learned(pair, motion, options, tmp_path / "none")
+
+
+def test_learned_then_direct_steps_end_no_higher_than_the_learned_ones(initial, tmp_path):
+    pair, motion = initial
+    path = _field(tmp_path / "field", registry().versions.get("semantic_encoder"))
+    _, learned = refine_learned(pair, motion, RetargetOptions(refine="learned"), path)
+    _, both = refine_learned(pair, motion, RetargetOptions(refine="learned+direct"), path, with_direct=True)
+    history = both["energy"]["history"]
+    assert all(b <= a for a, b in zip(history, history[1:]))
+    assert history[-1] <= learned["energy"]["history"][-1] + 1e-12
+    assert both["energy"]["stop_reason"].startswith("learned: ") and "; direct: " in both["energy"]["stop_reason"]
+
+
+def test_a_batched_refinement_gives_each_clip_its_own_refinement(initial, tmp_path):
+    from evaluation.runtime_scaling import clip_piece
+    from learned.field.refine import refine_learned_batch
+    from refm_opt import quaternion as quat
+    from refm_opt.config import RetargetConfig
+    from refm_opt.refine_direct import DirectConfig
+    from refm_opt.skeleton import Motion
+
+    pair, motion = initial
+    path = _field(tmp_path / "field", registry().versions.get("semantic_encoder"))
+    # The same energy as the single-clip refinement's one window (E_pen, E_sem, contact hold), the same solve.
+    options = RetargetOptions(refine="learned", config=replace(RetargetConfig(), refine=DirectConfig(jobs=1)))
+    noisy = quat.normalize(motion.rotations + 0.01 * np.random.default_rng(3).normal(size=motion.rotations.shape))
+    other = Motion(noisy, motion.root_translation, motion.fps, motion.joint_translations)
+    clips = [clip_piece(pair, motion, 0, 40), clip_piece(pair, other, 0, 40)]  # one length: no padding
+    together = refine_learned_batch(clips, options, path)
+    for (p, m), (out, report) in zip(clips, together):
+        alone, alone_report = refine_learned(p, m, options, path)
+        # Equal up to float32 rounding: a batch of two runs other kernels than a batch of one.
+        assert report["energy"]["history"] == pytest.approx(alone_report["energy"]["history"], rel=1e-5)
+        assert report["energy"]["steps_accepted"] == alone_report["energy"]["steps_accepted"]
+        np.testing.assert_allclose(out.rotations, alone.rotations, atol=1e-4)
+    assert together[0][1]["energy"]["steps_accepted"] >= 1
+    with pytest.raises(InputError, match="at most"):
+        refine_learned_batch([clip_piece(pair, motion, 0, 40)], replace(options, config=replace(
+            options.config, refine=DirectConfig(window_frames=20, overlap_frames=5))), path)

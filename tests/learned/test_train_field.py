@@ -94,3 +94,35 @@ def test_each_clip_gets_its_share_of_the_bodies_in_turn():
     assert sorted(per_clip["c0"] + per_clip["c1"] + per_clip["c2"]) == bodies and per_clip["c3"] == per_clip["c0"]
     assert all([p.target for p in pairs if p.source == c and p.init == "ik"] == per_clip[c] for c in per_clip)
     assert {p.target for p in _clip_pairs(["c0", "c1"], bodies[:12], 12) if p.source == "c1"} == set(bodies[:12])
+
+
+def test_flow_samples_point_at_the_capped_optimum_whatever_its_quaternion_signs(tmp_path):
+    from learned.field.samples import SampleConfig, _target_direction
+    from refm_opt import quaternion as quat
+    from refm_opt.cli import demo_files
+    from refm_opt.energy.config import EnergyConfig
+    from refm_opt.energy.problem import EnergyProblem
+    from refm_opt.io.loaders import load_clip, load_target
+    from refm_opt.pipeline import RetargetOptions, retarget
+    from refm_opt.solver import step_direction
+
+    clip, character = demo_files()
+    result = retarget(load_clip(clip), load_target(character), RetargetOptions(frames="0:20"))
+    target = result.pair.target
+    problem = EnergyProblem(target.skeleton, target.mapping, result.motion, EnergyConfig(sem=0.0, pen=0.0), units="raw")
+    rot = problem.project(problem.rot0)
+    optimum = quat.normalize(rot + 0.05 * np.random.default_rng(0).normal(size=rot.shape))
+    flips = np.where(np.random.default_rng(1).random(rot.shape[:2] + (1,)) < 0.5, -1.0, 1.0)
+    config = SampleConfig(target="flow")
+    d = _target_direction(problem, rot, None, None, 0, config, "max", optimum)
+    np.testing.assert_allclose(_target_direction(problem, rot, None, None, 0, config, "max", optimum * flips), d)
+    np.testing.assert_allclose(d, step_direction(problem, rot, optimum - rot, "max")[0])
+    assert np.sum(d * (optimum - rot)) > 0
+
+
+def test_quick_flow_run_trains_on_flow_targets(tmp_path, capsys):
+    assert main(["train-field", "-o", str(tmp_path), "--quick", "--jobs", "1", "--target", "flow"]) == 0
+    _, meta = load_model(tmp_path / "field", "field", FieldConfig, RefinementField)
+    assert meta["samples"]["manifest"]["sample"]["target"] == "flow"
+    one = np.load(sorted((tmp_path / "samples").glob("*.npz"))[0])
+    assert np.abs(np.sum(one["targets"] * one["rotations"], axis=-1)).max() < 1e-5

@@ -26,6 +26,8 @@ def test_demo_writes_bvh_and_glb_and_info_shows_target(tmp_path):
     bvh, glb = tmp_path / "demo" / "walk_on_average.bvh", tmp_path / "demo" / "walk_on_average.glb"
     assert bvh.is_file() and glb.is_file() and str((tmp_path / "demo").resolve()) in res.stdout
     assert "Pen strict" in res.stdout and (tmp_path / "demo" / "walk_on_average.json").is_file()
+    # The learned row, with the packaged field (the learned package is installed with the project).
+    assert "ik+learned" in res.stdout and (tmp_path / "demo" / "walk_on_average_ik_learned.json").is_file()
     for path in (bvh, glb):
         info = run_cli("info", str(path), "--json")
         assert info.returncode == 0, info.stderr

@@ -1,0 +1,144 @@
+"""The runtime comparison's scaling runs: batch throughput and cost against clip length (``compare_runtime``).
+
+**Batch throughput** (``--batch-sizes 1,8,64``): as many clips as the largest batch size, each
+``--batch-frames`` frames at 60 fps, taken in turn from the pairs' IK retargetings (consecutive windows,
+each with its source frames). ``direct``: every clip refined by ``refine_direct`` one after another (it
+does not batch; its E_pen worker on, as in the rest of the comparison); ``learned`` at batch size B: the
+clips in groups of B through ``refine_learned_batch`` (one forward of the field per step for the whole
+group, then each clip's line search). Clips per second, and the mean final energy over the clips.
+
+**Cost against clip length** (``--lengths 60,240,960,3840``): the pair whose IK retargeting at 60 fps is
+longest, its first N frames (the clip repeated where it is shorter, the repeat noted), direct and learned
+at K = 4: solve seconds and seconds per 120 frames. The target's vertex count is in every row of the main
+comparison, so its table by target gives the cost against vertex count.
+
+Builds (Functions, E_pen terms, the field) are made by an untimed run first. JSON lines, then a table.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from refm_opt.config import RetargetConfig
+from refm_opt.io.loaders import load_clip
+from refm_opt.pipeline import RetargetOptions, retarget
+from refm_opt.refine_direct import refine_direct
+from refm_opt.skeleton import Motion
+
+from evaluation.tables import markdown_table
+
+SCALING_FPS = 60.0
+
+
+def _retargeted(pairs: list) -> list:
+    """(pair, IK motion) of each (clip path, target) at ``SCALING_FPS``."""
+    out = []
+    for clip_path, target in pairs:
+        base = retarget(load_clip(clip_path), target, RetargetOptions(init="ik", fps=SCALING_FPS))
+        out.append((base.pair, base.motion))
+    return out
+
+
+def clip_piece(pair, motion: Motion, a: int, b: int) -> tuple:
+    """(pair, motion) of frames ``a:b``: the pair's source motion cut to the same frames."""
+    return replace(pair, source=replace(pair.source, motion=pair.source.motion.frames(a, b))), motion.frames(a, b)
+
+
+def batch_clips(retargeted: list, frames: int, count: int) -> list:
+    """``count`` clips of ``frames`` frames, windows of each retargeting taken in turn (fewer if they run out)."""
+    pieces = [[clip_piece(p, m, a, a + frames) for a in range(0, m.num_frames - frames + 1, frames)]
+              for p, m in retargeted]
+    out = []
+    while len(out) < count and any(pieces):
+        for queue in pieces:
+            if queue and len(out) < count:
+                out.append(queue.pop(0))
+    return out
+
+
+def _final_energy(report: dict) -> float:
+    return float(report["energy"]["history"][-1])
+
+
+def throughput_rows(clips: list, sizes: list[int], field_path, steps: int = 4) -> list[dict]:
+    """Clips per second and mean final energy of direct (one by one) and learned at each batch size."""
+    from learned.field.refine import refine_learned_batch
+
+    options = RetargetOptions(init="ik", refine="learned", config=RetargetConfig().with_overrides(steps=steps))
+    for pair, initial in {c[0].target.path: c for c in clips}.values():  # one clip per target
+        refine_direct(pair, initial, options.config.refine)  # builds, untimed
+        refine_learned_batch([(pair, initial)], options, field_path)
+    t0 = time.perf_counter()
+    direct = [refine_direct(p, m, options.config.refine)[1] for p, m in clips]
+    seconds = time.perf_counter() - t0
+    rows = [{"throughput": "direct", "batch": 1, "clips": len(clips), "seconds": seconds,
+             "clips_per_s": len(clips) / seconds, "energy": float(np.mean([_final_energy(r) for r in direct]))}]
+    for size in sizes:
+        t0 = time.perf_counter()
+        reports = [r for a in range(0, len(clips), size)
+                   for _, r in refine_learned_batch(clips[a:a + size], options, field_path)]
+        seconds = time.perf_counter() - t0
+        rows.append({"throughput": "learned", "batch": size, "clips": len(clips), "seconds": seconds,
+                     "clips_per_s": len(clips) / seconds, "energy": float(np.mean([_final_energy(r) for r in reports]))})
+    return rows
+
+
+def _repeated(pair, motion: Motion, frames: int) -> tuple:
+    """(pair, motion) of the first ``frames`` frames, the clip (and its source) repeated where it is shorter."""
+    reps = -(-frames // motion.num_frames)
+
+    def tile(m: Motion) -> Motion:
+        root = np.concatenate([m.root_translation] * reps)[:frames]
+        joints = None if m.joint_translations is None else np.concatenate([m.joint_translations] * reps)[:frames]
+        return Motion(np.concatenate([m.rotations] * reps)[:frames], root, m.fps, joints)
+
+    return replace(pair, source=replace(pair.source, motion=tile(pair.source.motion))), tile(motion)
+
+
+def length_rows(retargeted: list, lengths: list[int], field_path, steps: int = 4) -> list[dict]:
+    """Solve seconds of direct and learned on the longest retargeting's first N frames, for each N."""
+    from learned.field.refine import refine_learned
+
+    pair, motion = max(retargeted, key=lambda pm: pm[1].num_frames)
+    options = RetargetOptions(init="ik", refine="learned", config=RetargetConfig().with_overrides(steps=steps))
+    rows = []
+
+    def run(method: str, p, m) -> None:
+        if method == "direct":
+            refine_direct(p, m, options.config.refine)
+        else:
+            refine_learned(p, m, options, field_path)
+
+    for n in lengths:
+        p, m = _repeated(pair, motion, n)
+        for method in ("direct", "learned"):
+            if n == lengths[0]:
+                run(method, p, m)  # builds, untimed
+            t0 = time.perf_counter()
+            run(method, p, m)
+            seconds = time.perf_counter() - t0
+            rows.append({"length": method, "frames": n, "repeated": n > motion.num_frames, "seconds": seconds,
+                         "s_per_120_frames": seconds * 120 / n})
+    return rows
+
+
+def run_scaling(pairs: list, args) -> None:
+    """The scaling runs ``args`` asks for (``--batch-sizes``, ``--lengths``), printed (module notes)."""
+    field = None if args.field is None else Path(args.field)
+    retargeted = _retargeted(pairs)
+    if args.batch_sizes:
+        sizes = [int(b) for b in args.batch_sizes.split(",")]
+        rows = throughput_rows(batch_clips(retargeted, args.batch_frames, max(sizes)), sizes, field)
+        for row in rows:
+            print(json.dumps(row), flush=True)
+        print(markdown_table(rows, ("throughput", "batch", "clips", "seconds", "clips_per_s", "energy")))
+    if args.lengths:
+        rows = length_rows(retargeted, [int(n) for n in args.lengths.split(",")], field)
+        for row in rows:
+            print(json.dumps(row), flush=True)
+        print(markdown_table(rows, ("length", "frames", "repeated", "seconds", "s_per_120_frames")))
