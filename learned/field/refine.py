@@ -97,6 +97,7 @@ def refine_learned_batch(clips: list, options, field_path: Path | None = None) -
 
     config = options.config.refine
     problems, descriptors, field = [], [], None
+    by_rig: dict[tuple[int, int], object] = {}  # one descriptor per (character, mapping), however many clips
     for pair, initial in clips:
         if initial.num_frames > config.window_frames or initial.fps > config.solve_fps + 1e-9:
             raise InputError(f"a batched refinement takes clips of at most {config.window_frames} frames at "
@@ -104,7 +105,10 @@ def refine_learned_batch(clips: list, options, field_path: Path | None = None) -
                              pair.source.path)
         field, _, _ = _installed_field(pair, config, field_path)
         problems.append(clip_problem(pair, initial, config))
-        descriptors.append(target_descriptor(pair.target.character, pair.target.mapping))
+        key = (id(pair.target.character), id(pair.target.mapping))
+        if key not in by_rig:
+            by_rig[key] = target_descriptor(pair.target.character, pair.target.mapping)
+        descriptors.append(by_rig[key])
 
     def directions(contexts: list) -> list:
         return batch_directions(field, [(descriptors[k], c) for k, c in contexts])
