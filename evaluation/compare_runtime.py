@@ -134,8 +134,8 @@ def measure_pair(clip_path: Path, target, args) -> list[dict]:
     copy = retarget(clip, target, RetargetOptions(init="copy", frames=frames)).motion
     vertices = target.character.num_vertices
     rows = [{"clip": clip_path.name, "target": Path(str(target.path)).name, "method": name, "steps": 0, "solve_s": 0.0,
-             "vertices": vertices, **{k: evaluator.evaluate(motion, source)[k] for k in METRICS}}
-            for name, motion in (("copy", copy), ("ik", initial))]
+             "vertices": vertices, **{k: metrics[k] for k in METRICS}}
+            for name, metrics in (("copy", evaluator.evaluate(copy, source)), ("ik", evaluator.evaluate(initial, source)))]
 
     def row(method: str, steps: int, seconds: float, motion, report: dict) -> dict:
         energy, terms = final_energy(report["energy"])
