@@ -43,10 +43,12 @@ def measure(items, folder: Path, settings: BatchSettings, jobs: int, backend: st
     result = run_batch(items, folder, settings, jobs, backend, progress=False)
     ok = [r for r in result.rows if r["ok"]]
     frames = sum(r["frames"] for r in ok)
-    # Steady state: from the row after which every worker has done one item (start-up behind) to the last.
-    later = result.rows[jobs:]
+    # Steady state: from the moment every worker has done one item (start-up behind: workers start at different
+    # times, so not simply the jobs-th row) to the last row, over the rows done after it.
+    started = max(min(r["done_s"] for r in result.rows if r["worker"] == w) for w in {r["worker"] for r in result.rows})
+    later = [r for r in result.rows if r["done_s"] > started]
     steady_frames = sum(r.get("frames") or 0 for r in later)
-    steady_s = result.rows[-1]["done_s"] - result.rows[jobs - 1]["done_s"] if later else float("nan")
+    steady_s = result.rows[-1]["done_s"] - started if later else float("nan")
     return {"items": len(result.rows), "failed": len(result.failed), "frames": frames, "wall_s": result.wall_s,
             "first_row_s": result.rows[0]["done_s"] if result.rows else None,
             "s_per_item": result.wall_s / max(len(result.rows), 1),

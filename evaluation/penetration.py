@@ -34,24 +34,16 @@ Choices:
 - Every result carries the character's rest-pose floor (every variant on
   the rest pose), since a character can score above zero standing still.
 
-Speed: per frame and query group, one kd-tree over the group's strict
-reference vertices gives every query point its strict nearest vertex, and
-the junction part (searched only for the points whose distance to its
-bounding box does not exceed that) decides the standard one: about one
-search per query point (``evaluation.nearest_tree``, pykdtree). The parts
-of ``BOXED_PARTS`` (the head for the limb groups, the legs for the head)
-are left out of a group's tree and searched the same way, by box, in one
-tree per part and frame that is built only when some point needs it (in
-most frames none does). The posed vertices are
-copied frame by frame in part order, so that a part is one slice (its box
-one reduction, its points no gather). The frames of a clip
-are shared by two forked worker processes, and a long clip is posed and
-searched ``FRAME_CHUNK`` frames at a time (bounded memory); the workers take
-spans of ``TASK_FRAMES`` frames as they get free. On exact ties
-(duplicate vertices at UV seams, which share a position and a normal)
-the lower vertex id wins between two trees' candidates; within one tree,
-the first found. ``penetration_naive`` is a brute-force reference with the same
-definition.
+Speed: per query group, one box hierarchy over its reference vertices
+(``evaluation.point_hierarchy``: topology from the rest pose, boxes refitted
+every frame) gives every query point its standard and its strict nearest
+vertex in one descent, started from the point's answers of the previous
+frame. The frames of a clip are shared by two forked worker processes, and
+a long clip is posed and searched ``FRAME_CHUNK`` frames at a time (bounded
+memory); the workers take spans of ``TASK_FRAMES`` frames as they get free.
+On exact ties (duplicate vertices at UV seams, which share a position and a
+normal) the lower vertex id wins. ``penetration_naive`` is a brute-force
+reference with the same definition.
 """
 
 from __future__ import annotations
@@ -72,15 +64,9 @@ from refm_opt.progress import progress_bar
 from refm_opt.skeleton import Character, Motion
 from refm_opt.skinning import BlendSkinner, open_border, skin_with_normals, welded, welded_vertex_normals
 
-from evaluation.nearest_tree import PointTree, nearest, one_thread
+from evaluation.point_hierarchy import PointHierarchy
 
 LIMB_GROUPS = ("left_arm", "right_arm", "left_leg", "right_leg")  # the query groups of limb Pen
-# Parts a group searches by box (one tree per part and frame, built only when some point is near enough to the
-# part's bounding box) instead of in its own reference tree: the parts few of a group's points come near in
-# most poses, the head for the limbs (where it is in every limb group's reference: one tree, not four) and the
-# legs for the head. Not the other arm for an arm: arms near each other (002_07) made that 25% slower.
-BOXED_PARTS = {"left_arm": ("head",), "right_arm": ("head",), "left_leg": ("head",), "right_leg": ("head",),
-               "head": ("left_leg", "right_leg")}
 TASK_FRAMES = 32  # frames per task of the forked workers (two skinning chunks)
 
 
@@ -172,25 +158,14 @@ class PenetrationMetric:
         self._strict_query = np.concatenate([s.strict_query for s in sets])
         self._limb_query = np.isin(self.query_group_index, [k for k, g in enumerate(self.groups) if g in LIMB_GROUPS])
         self._borders = np.stack([s.border for s in sets])
-        # Per group: the parts it searches by box through the frame's one tree of each, its strict reference
-        # vertices in a tree of its own (every other part outside it but the junction) and its junction part.
-        self._uses_boxed = [[k for k in (PARTS.index(name) for name in BOXED_PARTS.get(g, ())) if k in s.parts and
-                             k != s.junction] for g, s in self.groups.items()]
-        self._junction = [s.junction if s.junction in s.parts else None for s in sets]
         self._query_slices = np.cumsum([0] + [s.query.size for s in sets])
-        # The used vertices ordered by part (each part one slice: its box by one reduction over a chunk, its
-        # points without a gather); per group, the slices its tree's parts take there, adjacent ones merged, and
-        # the vertex ids in that tree's order.
-        filled = [k for k, idx in enumerate(self.part_index) if idx.size]
-        self._part_order = np.concatenate([self.part_index[k] for k in filled] or [np.zeros(0, np.int64)])
-        bounds = np.cumsum([0] + [self.part_index[k].size for k in filled])
-        self._part_starts = bounds[:-1]
-        self._part_slot = {k: (bounds[j], bounds[j + 1], j) for j, k in enumerate(filled)}
-        self._reference_slices = [_merged([self._part_slot[k][:2] for k in s.parts if k != s.junction and
-                                           k not in uses]) for s, uses in zip(sets, self._uses_boxed)]
-        self._strict_reference = [np.concatenate([self._part_order[a:b] for a, b in slices] or [np.zeros(0, np.int64)])
-                                  for slices in self._reference_slices]
+        # Per group, a hierarchy over its reference vertices (every part outside it), the junction's flagged.
+        self._hierarchies = []
+        for s in sets:
+            reference = np.sort(np.concatenate([self.part_index[k] for k in s.parts] or [np.zeros(0, np.int64)]))
+            self._hierarchies.append(PointHierarchy(rest, reference, self.regions.parts[reference] == s.junction))
         self._rest_result = None
+        self.rest_floor()  # also compiles the search here, before any fork (each worker would compile it again)
 
     @property
     def num_query(self) -> tuple[int, int, int]:
@@ -199,55 +174,24 @@ class PenetrationMetric:
                 sum(int(s.strict_query.sum()) for s in self.groups.values()),
                 int(self._limb_query.sum()))
 
-    def _posed(self, verts: np.ndarray, normals: np.ndarray):
-        """The ``_PosedFrame`` of each of posed frames (T, V, 3) with their normals (T, V, 3), the gathers and
-        boxes done once for all of them."""
-        # Frame-contiguous copies (the skinner's arrays are vertex-major): trees and queries take them as they are.
-        by_part = np.ascontiguousarray(verts[:, self._part_order])
-        query = np.ascontiguousarray(verts[:, self.query_ids])
-        boxes = [(np.minimum.reduceat(x, starts, axis=1), np.maximum.reduceat(x, starts, axis=1)) if x.shape[1] else
-                 (x[:, :0], x[:, :0]) for x, starts in ((by_part, self._part_starts), (query, self._query_slices[:-1]))]
-        (part_low, part_high), (group_low, group_high) = boxes
-        for t in range(verts.shape[0]):
-            yield _PosedFrame(verts[t], normals[t], query[t], by_part[t], part_low[t], part_high[t], group_low[t],
-                              group_high[t])
+    def _starts(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per group, the hierarchy positions each query point's search starts from (none yet): the standard
+        and the strict nearest, (Q,) each; ``_frame`` leaves each frame's answers there for the next."""
+        return [(np.full(s.query.size, -1, np.int64), np.full(s.query.size, -1, np.int64))
+                for s in self.groups.values()]
 
-    def _frame(self, frame: "_PosedFrame", hits: np.ndarray | None,
+    def _frame(self, posed: np.ndarray, t: int, normals: np.ndarray, starts: list, hits: np.ndarray | None,
                strict_hits: np.ndarray | None = None) -> tuple[int, int, int]:
-        """Penetrating counts (standard, strict, limb) of one posed frame; fills ``hits`` (N,) and
-        ``strict_hits`` (N,) bool if given.
-
-        Per group, one tree over its strict reference vertices gives each query point its strict nearest
-        vertex (the parts it searches by box, one tree each for the frame, searched where their bounding box
-        is near enough), and the junction part's tree (one per frame, shared by the groups with that junction:
-        both legs) the nearest there; the standard nearest is the nearer of the two. On exact ties between
-        two trees the lower vertex id wins.
-        """
-        verts, normals, q = frame.verts, frame.normals, frame.query
+        """Penetrating counts (standard, strict, limb) of frame ``t`` of posed vertices (V, T', 3, vertex-major)
+        with that frame's normals (V, 3; any length: only signs are used), the searches started from
+        ``starts`` (``_starts``, updated); fills ``hits`` (N,) and ``strict_hits`` (N,) bool if given."""
+        verts = posed[:, t]
+        q = verts[self.query_ids]
         near = np.empty(q.shape[0], np.int64)
         near_s = np.empty(q.shape[0], np.int64)
-        part_trees: dict[int, _BoxedTree] = {}  # this frame's tree of a part, built when first searched
-
-        def part_tree(k: int) -> _BoxedTree:  # k: a part with vertices (every part in ``GroupSets.parts`` has)
-            if k not in part_trees:
-                a, b, j = self._part_slot[k]
-                part_trees[k] = _BoxedTree(frame.by_part[a:b], self._part_order[a:b],
-                                           (frame.part_low[j], frame.part_high[j]))
-            return part_trees[k]
-
-        for g, (strict_ref, junction) in enumerate(zip(self._strict_reference, self._junction)):
+        for g, (hierarchy, sets) in enumerate(zip(self._hierarchies, self.groups.values())):
             a, b = self._query_slices[g], self._query_slices[g + 1]
-            box = (frame.group_low[g], frame.group_high[g])
-            reference = [frame.by_part[i:j] for i, j in self._reference_slices[g]]
-            d_s, i_s = nearest(reference[0] if len(reference) == 1 else np.concatenate(reference or [q[:0]]), q[a:b])
-            n_s = np.where(i_s >= 0, strict_ref[np.maximum(i_s, 0)], -1)
-            for k in self._uses_boxed[g]:
-                part_tree(k).improve(q[a:b], box, d_s, n_s)
-            near_s[a:b] = n_s
-            if junction is not None:  # the standard nearest: the strict one or a nearer junction vertex
-                n_s = n_s.copy()
-                part_tree(junction).improve(q[a:b], box, d_s, n_s)
-            near[a:b] = n_s
+            near[a:b], near_s[a:b] = hierarchy.nearest(posed, t, sets.query, *starts[g])
         safe = np.maximum(near_s, 0)
         side_s = np.einsum("nd,nd->n", verts[safe] - q, normals[safe]) > 0
         pen_s = side_s & (near_s >= 0) & self._strict_query & ~self._borders[self.query_group_index, safe]
@@ -332,83 +276,25 @@ class PenetrationMetric:
         hits = np.full((T, self.query_ids.size), -1, np.int32) if keep_flags else None
         strict = np.zeros((T, self.query_ids.size), bool) if keep_flags else None
         chunk = 16  # skin a few frames at a time: bounded memory for long clips
-        with one_thread():  # pinned once for all the frame's trees and queries
-            for a in range(0, T, chunk):
-                # The sign tests need the normals' directions only: not renormalised.
-                verts, normals = self.skinner.vertices_and_normals(positions[a:a + chunk],
-                                                                   world_rotations[a:a + chunk], unit=False)
-                lowest[a:a + verts.shape[0]] = verts[..., 1].min(axis=1)
-                for k, frame in enumerate(self._posed(verts, normals)):
-                    counts[a + k] = self._frame(frame, None if hits is None else hits[a + k],
-                                                None if strict is None else strict[a + k])
+        starts = self._starts()
+        for a in range(0, T, chunk):
+            # The sign tests need the normals' directions only: not renormalised.
+            verts, normals = self.skinner.vertices_and_normals(positions[a:a + chunk], world_rotations[a:a + chunk],
+                                                               unit=False)
+            lowest[a:a + verts.shape[0]] = verts[..., 1].min(axis=1)
+            posed = np.ascontiguousarray(verts.transpose(1, 0, 2))  # vertex-major, as the skinner makes them
+            for k in range(verts.shape[0]):
+                counts[a + k] = self._frame(posed, k, normals[k], starts, None if hits is None else hits[a + k],
+                                            None if strict is None else strict[a + k])
         return counts, hits, lowest, strict
 
     def rest_floor(self) -> tuple[float, float, float]:
         """(Pen, strict Pen, limb Pen) of the character's rest pose."""
         if self._rest_result is None:
-            counts = self._frame(next(self._posed(self.character.vertices[None], self.rest_normals[None])), None)
+            rest = np.ascontiguousarray(self.character.vertices[:, None], dtype=np.float64)
+            counts = self._frame(rest, 0, self.rest_normals, self._starts(), None)
             self._rest_result = tuple(c / max(n, 1) for c, n in zip(counts, self.num_query))
         return self._rest_result
-
-
-@dataclass(frozen=True)
-class _PosedFrame:
-    """One posed frame as the search takes it: the vertices (V, 3) and normals (V, 3, any length: only signs
-    are used), the query points (N, 3), the used vertices ordered by part (U, 3), each part's bounding box
-    (P, 3) twice (low, high) and each group's query-point box (G, 3) twice."""
-
-    verts: np.ndarray
-    normals: np.ndarray
-    query: np.ndarray
-    by_part: np.ndarray
-    part_low: np.ndarray
-    part_high: np.ndarray
-    group_low: np.ndarray
-    group_high: np.ndarray
-
-
-class _BoxedTree:
-    """One frame's kd-tree over one part's vertices (M > 0; built when first searched), searched only by the
-    query points its bounding box may hold a nearer vertex for."""
-
-    def __init__(self, points: np.ndarray, ids: np.ndarray, box: tuple[np.ndarray, np.ndarray]):
-        self.points = points  # (M, 3)
-        self.ids = ids  # (M,) their vertex ids
-        self.low, self.high = box  # (3,) each
-        self.tree: PointTree | None = None
-
-    def improve(self, queries: np.ndarray, query_box: tuple[np.ndarray, np.ndarray], distance: np.ndarray,
-                vertex: np.ndarray) -> None:
-        """Where one of these vertices is nearer to a query (N, 3) than ``distance`` (N,), or as near with a
-        lower id than ``vertex`` (N,), write its distance and id there (in place); ``query_box`` bounds the
-        queries (low, high), each (3,)."""
-        # Only points whose distance to the box does not exceed their best so far can have a vertex at least as
-        # near in it (the 1e-9 margin covers the box distance's rounding); first the box of all the queries.
-        gap = np.maximum(np.maximum(self.low - query_box[1], query_box[0] - self.high), 0.0)
-        if np.sqrt(gap @ gap) * (1.0 - 1e-9) > distance.max():
-            return
-        gap = np.maximum(np.maximum(self.low - queries, queries - self.high), 0.0)
-        maybe = np.flatnonzero(np.sqrt(np.einsum("nd,nd->n", gap, gap)) * (1.0 - 1e-9) <= distance)
-        if maybe.size == 0:
-            return
-        if self.tree is None:
-            self.tree = PointTree(self.points)
-        d, i = self.tree.query(queries[maybe])
-        found = self.ids[i]
-        better = (d < distance[maybe]) | ((d == distance[maybe]) & (found < vertex[maybe]))
-        distance[maybe[better]] = d[better]
-        vertex[maybe[better]] = found[better]
-
-
-def _merged(slices: list[tuple[int, int]]) -> list[tuple[int, int]]:
-    """Sorted half-open index ranges with the adjacent ones joined."""
-    out: list[tuple[int, int]] = []
-    for a, b in sorted(slices):
-        if out and out[-1][1] == a:
-            out[-1] = (out[-1][0], b)
-        else:
-            out.append((a, b))
-    return out
 
 
 _FORKED_METRIC: "PenetrationMetric | None" = None

@@ -120,7 +120,7 @@ def output_suffix(item: BatchItem, settings: BatchSettings) -> str:
 def run_item(item: BatchItem, folder: Path, settings: BatchSettings, config_hash: str) -> dict:
     """Retarget ``item``, write its motion and report under ``folder``; the summary row (module notes)."""
     row = {"item": item.name, "source": str(item.source), "target": str(item.target), "method": item.method,
-           "options": dict(item.options), "config_hash": config_hash, "ok": False}
+           "options": dict(item.options), "config_hash": config_hash, "ok": False, "worker": os.getpid()}
     t0 = time.perf_counter()
     try:
         options = item_options(item, settings)

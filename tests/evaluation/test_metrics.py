@@ -256,15 +256,13 @@ def test_frames_shared_with_forked_workers_give_the_in_process_result(demo_targe
         np.testing.assert_array_equal(getattr(two, name), getattr(one, name))
 
 
-def test_parts_searched_by_box_give_the_naive_nearest(demo_target):
-    """The parts a group searches by box (``BOXED_PARTS``: the head for the limbs, the legs for the head) decide
-    the nearest vertex where they are nearest: a head in front of the left arm and a leg beside the head, the
-    left arm swung through both; the figures are the naive ones."""
-    from evaluation.penetration import BOXED_PARTS
+def test_nearest_vertices_on_any_part_give_the_naive_figures(demo_target):
+    """A head in front of the left arm and a leg beside the head, the left arm swung through both, frame after
+    frame (each frame's search starts from the last one's answers): the nearest vertices lie on other parts
+    than the torso for some points, and the figures are the naive ones."""
     from refm_opt.body_regions import PARTS
     from refm_opt.skinning import skin_with_normals
 
-    assert "head" in BOXED_PARTS["left_arm"] and "left_leg" in BOXED_PARTS["head"]
     sk = demo_target.skeleton
     m = map_rig(sk)
     spine = sk.rest_world[0][m.rig_index("Spine1")]
@@ -283,7 +281,7 @@ def test_parts_searched_by_box_give_the_naive_nearest(demo_target):
     naive = penetration_naive(metric, pos, wrot)
     for got, want in zip((fast.per_frame, fast.per_frame_strict, fast.per_frame_limb), naive):
         np.testing.assert_allclose(got, want, atol=1e-12)
-    # The boxed parts were where the nearest vertices are, for some points (brute force, first frame).
+    # The head and the leg hold the nearest vertices for some points (brute force, first frame).
     posed = skin_with_normals(ch, pos[:1], wrot[:1], metric.rest_normals)[0][0]
     for group, part in (("left_arm", "head"), ("head", "left_leg")):
         sets = metric.groups[group]
