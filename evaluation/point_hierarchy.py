@@ -35,6 +35,17 @@ LEAF_SIZE = 8  # points per leaf
 _STACK = 64  # descent stack entries: a median-split hierarchy of up to 2^60 points is shallower
 
 
+def _compiled(**options):
+    """``numba.njit`` (no GIL) with its on-disk cache, or without one where numba finds no folder it can write
+    (a read-only install without a writable home): compiled once per process then."""
+    def wrap(function):
+        try:
+            return numba.njit(cache=True, nogil=True, **options)(function)
+        except RuntimeError:  # "cannot cache function ...: no locator available"
+            return numba.njit(nogil=True, **options)(function)
+    return wrap
+
+
 class PointHierarchy:
     """A box hierarchy over vertices ``ids`` (M,) of a mesh, topology from their rest positions.
 
@@ -102,7 +113,7 @@ def _median_split(points: np.ndarray, leaf_size: int) -> tuple[np.ndarray, np.nd
     return order, np.array(nodes, np.int64).reshape(-1, 4)
 
 
-@numba.njit(cache=True, nogil=True)
+@_compiled()
 def _refit(posed, frame, ids, nodes, low, high):
     """Boxes of every node to the points' positions in ``frame`` (leaves, then parents: children come later)."""
     for k in range(nodes.shape[0] - 1, -1, -1):
@@ -123,7 +134,7 @@ def _refit(posed, frame, ids, nodes, low, high):
                 high[k, d] = max(high[left, d], high[right, d])
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@_compiled(inline="always")
 def _box_distance(qx, qy, qz, low, high, k):
     """Squared distance from a point to node ``k``'s box (0 inside); never above a contained point's."""
     dx = max(low[k, 0] - qx, 0.0, qx - high[k, 0])
@@ -132,7 +143,7 @@ def _box_distance(qx, qy, qz, low, high, k):
     return dx * dx + dy * dy + dz * dz
 
 
-@numba.njit(cache=True, nogil=True)
+@_compiled()
 def _nearest_two(posed, frame, query, ids, junction, nodes, has_strict, low, high, best, best_strict):
     """For each query vertex, the positions of its nearest point overall and nearest strict point, written
     into ``best`` and ``best_strict`` (N,), which hold the positions to start from (-1: none)."""

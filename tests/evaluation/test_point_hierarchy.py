@@ -4,6 +4,7 @@ search's start, and a process that used it can still fork workers that use it.""
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,3 +99,17 @@ def test_a_process_that_searched_still_forks_workers_that_search(torch_first):
     done = subprocess.run([sys.executable, "-c", script, "torch" if torch_first else "plain"], capture_output=True,
                           text=True, timeout=120)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
+
+
+def test_where_numba_can_write_no_cache_the_search_is_compiled_without_one():
+    """A read-only install without a writable home: numba finds no cache folder (as for source with no file,
+    used here) and the search compiles per process instead of failing at import."""
+    import evaluation.point_hierarchy as module
+
+    namespace = {"__name__": "point_hierarchy_without_a_file"}
+    exec(compile(Path(module.__file__).read_text(), "<no file>", "exec"), namespace)
+    rng = np.random.default_rng(2)
+    posed = rng.normal(size=(60, 1, 3))
+    hierarchy = namespace["PointHierarchy"](posed[:, 0], np.arange(10, 60), np.zeros(50, bool))
+    near, _ = hierarchy.nearest(posed, 0, np.arange(10), np.full(10, -1), np.full(10, -1))
+    np.testing.assert_array_equal(near, lexicographic_nearest(posed, 0, np.arange(10), np.arange(10, 60)))
