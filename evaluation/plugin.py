@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import weakref
+from pathlib import Path
 
 import numpy as np
 
 from refm_opt.plugins import Registry, ReportContext
+from refm_opt.source_digest import source_digest
 
 
 _EVALUATORS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # character -> MotionEvaluator
@@ -110,4 +112,5 @@ def register(registry: Registry) -> None:
     registry.commands["setup-browser"] = ("install Chromium and chromedriver for the viewer's browser tests",
                                           configure_setup_browser, run_setup_browser)
     registry.report_hooks.append(report_metrics)
+    registry.versions["evaluation_code"] = source_digest(Path(__file__).parent)  # the report metrics' code
     registry.summaries.append(batch_summary)

@@ -18,6 +18,7 @@ import json
 from pathlib import Path
 
 from refm_opt.plugins import Registry
+from refm_opt.source_digest import source_digest
 
 
 def configure_train(p: argparse.ArgumentParser) -> None:
@@ -122,10 +123,15 @@ def register(registry: Registry) -> None:
                                         run_train_field)
     registry.refiners["learned"] = refine_learned
     registry.refiners["learned+direct"] = refine_learned_direct
-    from learned.shipped import shipped_encoder_path
+    from learned.shipped import shipped_encoder_path, shipped_field_path
 
     weights = shipped_encoder_path()
     file = weights.with_name(weights.name + ".safetensors")
     if file.is_file():
         registry.semantic_model = default_semantic_model
         registry.versions["semantic_encoder"] = hashlib.sha256(file.read_bytes()).hexdigest()
+    field = shipped_field_path()
+    field_file = field.with_name(field.name + ".safetensors")
+    if field_file.is_file():  # the refiners' field (batch items of the learned methods depend on it)
+        registry.versions["refinement_field"] = hashlib.sha256(field_file.read_bytes()).hexdigest()
+    registry.versions["learned_code"] = source_digest(Path(__file__).parent)

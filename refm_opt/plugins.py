@@ -50,9 +50,10 @@ class SemanticModel(Protocol):
 class Registry:
     """Commands (name -> (help, configure parser, run)), report hooks (context -> dict to merge),
     ``semantic_model``, a factory of the default semantic encoder (None: E_sem and Sem_sim are off),
-    ``versions`` (model name -> version, e.g. a digest of the encoder's weights: batch config hashes cover
-    them), ``summaries`` (batch result rows -> markdown sections, e.g. means with intervals) and ``refiners``
-    (refinements beside refm_opt's own, ``--refine NAME``: the learned field's)."""
+    ``versions`` (model or code name -> version, e.g. a digest of the encoder's weights or of a plugin
+    package's sources: batch config hashes cover them), ``summaries`` (batch result rows -> markdown
+    sections, e.g. means with intervals) and ``refiners`` (refinements beside refm_opt's own,
+    ``--refine NAME``: the learned field's)."""
 
     commands: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = (
         field(default_factory=dict))

@@ -3,9 +3,11 @@
 The hash covers what makes an item's output: the bytes of its source and
 target files, its method and options, the batch settings that change
 results (output format, window length, metrics level), the code
-(``refm_opt`` version and a digest of its sources) and the model versions
-the plugins declare (``Registry.versions``, e.g. the semantic encoder's
-digest). Each file is read once per batch.
+(``refm_opt`` version and a digest of its sources) and the versions the
+plugins declare (``Registry.versions``: the semantic encoder's and the
+refinement field's digests, and digests of the plugin packages' code,
+which computes the learned refinement and the report metrics). Each file
+is read once per batch.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 
 from refm_opt.batch.items import BatchItem
 from refm_opt.plugins import registry
+from refm_opt.source_digest import source_digest
 
 
 def file_digest(path: Path, cache: dict[Path, str]) -> str:
@@ -35,12 +38,7 @@ def code_version() -> str:
     """``refm_opt`` version and a digest of its Python sources and data files."""
     import refm_opt
 
-    root = Path(refm_opt.__file__).parent
-    h = hashlib.sha256()
-    for path in sorted(p for p in root.rglob("*") if p.is_file() and p.suffix in (".py", ".tsv", ".json")):
-        h.update(str(path.relative_to(root)).encode())
-        h.update(path.read_bytes())
-    return f"{refm_opt.__version__}+{h.hexdigest()[:16]}"
+    return f"{refm_opt.__version__}+{source_digest(Path(refm_opt.__file__).parent)}"
 
 
 def item_hash(item: BatchItem, settings: dict, digests: dict[Path, str]) -> str:

@@ -151,3 +151,31 @@ def test_ray_backend_writes_what_the_pool_writes(inputs, tmp_path):
     assert not result.failed and len(result.rows) == 2
     assert _outputs(tmp_path / "pool") == _outputs(tmp_path / "ray")
     shutil.rmtree(tmp_path / "ray")
+
+
+def test_the_config_hash_covers_the_models_and_the_plugins_code(inputs):
+    """The packaged encoder and field and the plugin packages' code (the learned refinement, the report
+    metrics) are versions the hash covers: retraining the field reruns the learned items."""
+    import hashlib
+
+    from learned.shipped import shipped_field_path
+    from refm_opt.batch.fingerprint import item_hash
+    from refm_opt.plugins import registry
+
+    versions = registry().versions
+    assert {"semantic_encoder", "learned_code", "evaluation_code"} <= set(versions)
+    field = shipped_field_path()
+    field_file = field.with_name(field.name + ".safetensors")
+    if field_file.is_file():
+        assert versions["refinement_field"] == hashlib.sha256(field_file.read_bytes()).hexdigest()
+    clips, character = inputs
+    item = expand_items([str(clips[0])], [str(character)], ["ik+learned"])[0]
+    before = item_hash(item, FAST.hashed(), {})
+    for name in ("refinement_field", "learned_code", "evaluation_code"):
+        saved = versions.get(name)
+        versions[name] = "retrained"
+        try:
+            assert item_hash(item, FAST.hashed(), {}) != before, name
+        finally:
+            versions[name] = saved
+    assert item_hash(item, FAST.hashed(), {}) == before
