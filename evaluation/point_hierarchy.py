@@ -58,7 +58,7 @@ class PointHierarchy:
 
     def __init__(self, rest: np.ndarray, ids: np.ndarray, junction: np.ndarray):
         ids = np.asarray(ids, np.int64)
-        order, nodes = _median_split(rest[ids], LEAF_SIZE)
+        order, nodes = _median_split(np.ascontiguousarray(rest[ids], dtype=np.float64), LEAF_SIZE)
         self.ids = ids[order]  # (M,) vertex ids in leaf order
         self.junction = np.asarray(junction, bool)[order]  # (M,)
         self.nodes = nodes  # (K, 4) int64: left child, right child (-1 for a leaf), first point, end point
@@ -90,27 +90,43 @@ class PointHierarchy:
         return near, near_strict
 
 
-def _median_split(points: np.ndarray, leaf_size: int) -> tuple[np.ndarray, np.ndarray]:
+@_compiled()
+def _median_split(points, leaf_size):
     """Point order (M,) and nodes (K, 4) of a hierarchy over ``points`` (M, 3), in depth-first order (children
     after their parent): each node splits its points at the median of its box's longest axis."""
-    order = np.arange(points.shape[0])
-    nodes: list[list[int]] = []
-
-    def build(a: int, b: int) -> int:
-        k = len(nodes)
-        nodes.append([-1, -1, a, b])
+    M = points.shape[0]
+    order = np.arange(M)
+    nodes = np.full((max(2 * M - 1, 0), 4), -1, np.int64)  # a binary tree over M leaves' worth of points
+    pending = np.empty((_STACK, 4), np.int64)  # (first, end, parent, which child of it)
+    top, count = 0, 0
+    if M:
+        pending[0] = (0, M, -1, 0)
+        top = 1
+    while top > 0:
+        top -= 1
+        a, b, parent, side = pending[top]
+        k = count
+        count += 1
+        nodes[k, 2], nodes[k, 3] = a, b
+        if parent >= 0:
+            nodes[parent, side] = k
         if b - a > leaf_size:
-            part = points[order[a:b]]
-            axis = int(np.argmax(part.max(axis=0) - part.min(axis=0)))
-            mid = (b - a) // 2
-            order[a:b] = order[a:b][np.argpartition(part[:, axis], mid)]
-            nodes[k][0] = build(a, a + mid)
-            nodes[k][1] = build(a + mid, b)
-        return k
-
-    if points.shape[0]:
-        build(0, points.shape[0])
-    return order, np.array(nodes, np.int64).reshape(-1, 4)
+            low = np.full(3, np.inf)
+            high = np.full(3, -np.inf)
+            for i in range(a, b):
+                for d in range(3):
+                    low[d] = min(low[d], points[order[i], d])
+                    high[d] = max(high[d], points[order[i], d])
+            axis = np.argmax(high - low)
+            values = np.empty(b - a)
+            for i in range(a, b):
+                values[i - a] = points[order[i], axis]
+            order[a:b] = order[a:b][np.argsort(values)]
+            mid = a + (b - a) // 2
+            pending[top] = (mid, b, k, 1)  # the right child waits; the left one is next (depth first)
+            pending[top + 1] = (a, mid, k, 0)
+            top += 2
+    return order, nodes[:count]
 
 
 @_compiled()
