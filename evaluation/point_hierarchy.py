@@ -159,6 +159,21 @@ def _box_distance(qx, qy, qz, low, high, k):
     return dx * dx + dy * dy + dz * dz
 
 
+@_compiled(inline="always")
+def _offered(posed, frame, qx, qy, qz, ids, junction, p, found):
+    """``found`` (squared distance, vertex id, position overall, the same for the strict set) with the point at
+    position ``p`` taken where it is nearer, or as near with a lower id."""
+    u = ids[p]
+    ex, ey, ez = posed[u, frame, 0] - qx, posed[u, frame, 1] - qy, posed[u, frame, 2] - qz
+    d = ex * ex + ey * ey + ez * ez
+    d_all, id_all, p_all, d_strict, id_strict, p_strict = found
+    if d < d_all or (d == d_all and u < id_all):
+        d_all, id_all, p_all = d, u, p
+    if not junction[p] and (d < d_strict or (d == d_strict and u < id_strict)):
+        d_strict, id_strict, p_strict = d, u, p
+    return d_all, id_all, p_all, d_strict, id_strict, p_strict
+
+
 @_compiled()
 def _nearest_two(posed, frame, query, ids, junction, nodes, has_strict, low, high, best, best_strict):
     """For each query vertex, the positions of its nearest point overall and nearest strict point, written
@@ -168,37 +183,22 @@ def _nearest_two(posed, frame, query, ids, junction, nodes, has_strict, low, hig
     for n in range(query.shape[0]):
         v = query[n]
         qx, qy, qz = posed[v, frame, 0], posed[v, frame, 1], posed[v, frame, 2]
-        d_all, id_all, p_all = np.inf, -1, -1
-        d_strict, id_strict, p_strict = np.inf, -1, -1
+        found = (np.inf, -1, -1, np.inf, -1, -1)  # (squared distance, vertex id, position) overall, then strict
         for p in (best[n], best_strict[n]):  # the starts: exact distances, so upper bounds
-            if p < 0:
-                continue
-            u = ids[p]
-            ex, ey, ez = posed[u, frame, 0] - qx, posed[u, frame, 1] - qy, posed[u, frame, 2] - qz
-            d = ex * ex + ey * ey + ez * ez
-            if d < d_all or (d == d_all and u < id_all):
-                d_all, id_all, p_all = d, u, p
-            if not junction[p] and (d < d_strict or (d == d_strict and u < id_strict)):
-                d_strict, id_strict, p_strict = d, u, p
-        top = 0
+            if p >= 0:
+                found = _offered(posed, frame, qx, qy, qz, ids, junction, p, found)
         stack[0] = 0
         stack_distance[0] = _box_distance(qx, qy, qz, low, high, 0)
         top = 1
         while top > 0:
             top -= 1
             k = stack[top]
-            if stack_distance[top] > (d_strict if has_strict[k] else d_all):
+            if stack_distance[top] > (found[3] if has_strict[k] else found[0]):
                 continue
             left, right = nodes[k, 0], nodes[k, 1]
             if left < 0:
                 for p in range(nodes[k, 2], nodes[k, 3]):
-                    u = ids[p]
-                    ex, ey, ez = posed[u, frame, 0] - qx, posed[u, frame, 1] - qy, posed[u, frame, 2] - qz
-                    d = ex * ex + ey * ey + ez * ez
-                    if d < d_all or (d == d_all and u < id_all):
-                        d_all, id_all, p_all = d, u, p
-                    if not junction[p] and (d < d_strict or (d == d_strict and u < id_strict)):
-                        d_strict, id_strict, p_strict = d, u, p
+                    found = _offered(posed, frame, qx, qy, qz, ids, junction, p, found)
                 continue
             d_left = _box_distance(qx, qy, qz, low, high, left)
             d_right = _box_distance(qx, qy, qz, low, high, right)
@@ -209,5 +209,5 @@ def _nearest_two(posed, frame, query, ids, junction, nodes, has_strict, low, hig
                 stack[top], stack_distance[top] = left, d_left
                 stack[top + 1], stack_distance[top + 1] = right, d_right
             top += 2
-        best[n] = p_all
-        best_strict[n] = p_strict
+        best[n] = found[2]
+        best_strict[n] = found[5]
