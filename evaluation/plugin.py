@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from refm_opt.plugins import Registry, ReportContext
-from refm_opt.source_digest import source_digest
+from refm_opt.digests import source_digest
 
 
 _EVALUATORS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # character -> MotionEvaluator

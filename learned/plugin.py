@@ -13,12 +13,11 @@ clip and character (no shared data) in well under a minute.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 from pathlib import Path
 
 from refm_opt.plugins import Registry
-from refm_opt.source_digest import source_digest
+from refm_opt.digests import file_digest, source_digest
 
 
 def configure_train(p: argparse.ArgumentParser) -> None:
@@ -129,9 +128,9 @@ def register(registry: Registry) -> None:
     file = weights.with_name(weights.name + ".safetensors")
     if file.is_file():
         registry.semantic_model = default_semantic_model
-        registry.versions["semantic_encoder"] = hashlib.sha256(file.read_bytes()).hexdigest()
+        registry.versions["semantic_encoder"] = file_digest(file)
     field = shipped_field_path()
     field_file = field.with_name(field.name + ".safetensors")
     if field_file.is_file():  # the refiners' field (batch items of the learned methods depend on it)
-        registry.versions["refinement_field"] = hashlib.sha256(field_file.read_bytes()).hexdigest()
+        registry.versions["refinement_field"] = file_digest(field_file)
     registry.versions["learned_code"] = source_digest(Path(__file__).parent)

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from refm_opt.digests import file_digest
 from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_write_text
 from refm_opt.io.loaders import LoadedTarget, load_clip
@@ -85,10 +86,6 @@ class TrainingSet:
         return np.flatnonzero(self.split[self.identity] == SPLITS.index(split))
 
 
-def _file_digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _character_digest(target: LoadedTarget) -> str:
     sk = target.skeleton
     h = hashlib.sha256("|".join(sk.names).encode())
@@ -120,7 +117,7 @@ def manifest_of(clips: list[Path], characters: dict[str, LoadedTarget], config: 
         "format": FORMAT_VERSION,
         "code": code_digest(),
         "config": asdict(config),
-        "clips": {f"{p.parent.name}/{p.name}": _file_digest(p) for p in clips},
+        "clips": {f"{p.parent.name}/{p.name}": file_digest(p) for p in clips},
         "characters": {name: _character_digest(t) for name, t in sorted(characters.items())},
     }
 

@@ -19,17 +19,13 @@ from pathlib import Path
 
 from refm_opt.batch.items import BatchItem
 from refm_opt.plugins import registry
-from refm_opt.source_digest import source_digest
+from refm_opt.digests import file_digest, source_digest
 
 
-def file_digest(path: Path, cache: dict[Path, str]) -> str:
-    """SHA-256 of a file's bytes, remembered in ``cache``."""
+def _digest_once(path: Path, cache: dict[Path, str]) -> str:
+    """``file_digest`` of a file, remembered in ``cache``."""
     if path not in cache:
-        h = hashlib.sha256()
-        with path.open("rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-        cache[path] = h.hexdigest()
+        cache[path] = file_digest(path)
     return cache[path]
 
 
@@ -44,8 +40,8 @@ def code_version() -> str:
 def item_hash(item: BatchItem, settings: dict, digests: dict[Path, str]) -> str:
     """The config hash (hex) of ``item`` under the batch ``settings`` (module notes)."""
     payload = {
-        "source": file_digest(item.source, digests),
-        "target": file_digest(item.target, digests),
+        "source": _digest_once(item.source, digests),
+        "target": _digest_once(item.target, digests),
         "method": item.method,
         "options": list(item.options),
         "settings": settings,

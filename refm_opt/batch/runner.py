@@ -12,8 +12,8 @@ changed. The rest run on a backend:
 - ``ray`` (``refm_opt.batch.ray_backend``): the same items as tasks on Ray
   actors with the same per-worker caches.
 
-Each result is a row (``worker.run_item``, with ``worker``: the id of the
-process that ran it, and ``done_s``: seconds from the batch's start to the
+Each result is a row (``worker.run_item``, with ``worker``: the host and
+process id that ran it, and ``done_s``: seconds from the batch's start to the
 row's arrival); rows are appended to ``DIR/batch.jsonl`` as they come (the
 items of earlier runs stay there), a failed item's message goes to
 ``DIR/failures.csv``, and at the end ``summary.write_summary`` writes

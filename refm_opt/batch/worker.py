@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import socket
 import sys
 import time
 import traceback
@@ -60,6 +61,11 @@ class BatchSettings:
 
 
 _TARGETS: "OrderedDict[Path, LoadedTarget]" = OrderedDict()
+
+
+def worker_id() -> str:
+    """This process on this machine (``host:pid``; a Ray cluster's workers may share pids across machines)."""
+    return f"{socket.gethostname()}:{os.getpid()}"
 
 
 def start_worker(threads: int = 1) -> None:
@@ -120,7 +126,7 @@ def output_suffix(item: BatchItem, settings: BatchSettings) -> str:
 def run_item(item: BatchItem, folder: Path, settings: BatchSettings, config_hash: str) -> dict:
     """Retarget ``item``, write its motion and report under ``folder``; the summary row (module notes)."""
     row = {"item": item.name, "source": str(item.source), "target": str(item.target), "method": item.method,
-           "options": dict(item.options), "config_hash": config_hash, "ok": False, "worker": os.getpid()}
+           "options": dict(item.options), "config_hash": config_hash, "ok": False, "worker": worker_id()}
     t0 = time.perf_counter()
     try:
         options = item_options(item, settings)

@@ -1,4 +1,4 @@
-"""Digests of code: a package folder's sources and data files, for batch config hashes and plugin versions."""
+"""SHA-256 digests of files and of code (a package folder's sources), for config hashes and model versions."""
 
 from __future__ import annotations
 
@@ -6,6 +6,15 @@ import hashlib
 from pathlib import Path
 
 SUFFIXES = (".py", ".tsv", ".json")  # sources and the small data files that change results
+
+
+def file_digest(path: Path) -> str:
+    """SHA-256 (hex) of a file's bytes, read in 1 MB blocks."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def source_digest(root: Path) -> str:
