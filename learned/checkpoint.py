@@ -20,6 +20,8 @@ from refm_opt.errors import InputError
 from refm_opt.io.atomic import atomic_write_text
 
 from learned.encoder import EncoderConfig, SemanticEncoderNet
+from learned.features import ENCODER_INPUTS
+
 
 def _paths(path: str | Path) -> tuple[Path, Path]:
     p = Path(path)
@@ -39,17 +41,30 @@ def save_model(path: str | Path, model: torch.nn.Module, meta: dict, key: str) -
     return weights
 
 
+def _read_meta(path: str | Path, key: str) -> dict:
+    """A ``key`` checkpoint's JSON (a clear error naming the file when it is missing or not a JSON object)."""
+    info = _paths(path)[1]
+    if not info.is_file():
+        raise InputError(f"{key} checkpoint file missing", info)
+    try:
+        meta = json.loads(info.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"bad {key} config: {exc}", info) from None
+    if not isinstance(meta, dict):
+        raise InputError(f"bad {key} config: not a JSON object", info)
+    return meta
+
+
 def load_model(path: str | Path, key: str, config_type, model_type) -> tuple[torch.nn.Module, dict]:
     """The frozen (eval mode, no grad) model and its JSON from ``path`` (with or without suffix): the config
     ``config_type(**json[key])`` and the weights of ``model_type(config)``."""
     weights, info = _paths(path)
-    for p in (weights, info):
-        if not p.is_file():
-            raise InputError(f"{key} checkpoint file missing", p)
+    if not weights.is_file():
+        raise InputError(f"{key} checkpoint file missing", weights)
+    meta = _read_meta(path, key)
     try:
-        meta = json.loads(info.read_text(encoding="utf-8"))
         cfg = config_type(**meta[key])
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (KeyError, TypeError) as exc:
         raise InputError(f"bad {key} config: {exc}", info) from None
     model = model_type(cfg)
     try:
@@ -68,7 +83,15 @@ def save_encoder(path: str | Path, model: SemanticEncoderNet, meta: dict) -> Pat
 
 
 def load_encoder(path: str | Path) -> tuple[SemanticEncoderNet, dict]:
-    """The frozen (eval mode, no grad) encoder and its JSON from ``path`` (with or without suffix)."""
+    """The frozen (eval mode, no grad) encoder and its JSON from ``path`` (with or without suffix).
+
+    An encoder trained on other input features than ``ENCODER_INPUTS`` (one from before the standard
+    body: no ``inputs`` entry) is refused: its embeddings would mean nothing here.
+    """
+    inputs = _read_meta(path, "encoder").get("inputs")
+    if inputs != ENCODER_INPUTS:
+        raise InputError(f"encoder reads inputs {inputs!r}, this code gives {ENCODER_INPUTS!r}: retrain it "
+                         "(refm train-encoder)", _paths(path)[1])
     return load_model(path, "encoder", EncoderConfig, SemanticEncoderNet)
 
 

@@ -1,7 +1,8 @@
 """The semantic encoder: a graph transformer over the body joints with temporal attention.
 
-Input: window features (B, T, 22, 9) and the rest-skeleton condition
-(B, 22, 4) of ``learned.features``. Frames are grouped into patches of
+Input: window features (B, T, 22, 9) on the standard body
+(``learned.features.standard_body_features``, which no body's proportions
+change, so the encoder reads no rest skeleton). Frames are grouped into patches of
 ``patch_frames`` (tokens (B, T/P, 22, C)); each block runs
 
 - spatial attention over the 22 joints of a patch, with a learned bias per
@@ -25,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from learned.features import BODY_PARENTS, CONDITION_FEATURES, ENCODER_FPS, FEATURES
+from learned.features import BODY_PARENTS, ENCODER_FPS, FEATURES
 
 
 @dataclass(frozen=True)
@@ -104,14 +105,13 @@ class GraphTemporalBlock(nn.Module):
 
 
 class SemanticEncoderNet(nn.Module):
-    """``forward(features (B, T, 22, 9), condition (B, 22, 4)) -> embeddings (B, embed_dim)``, unit norm."""
+    """``forward(features (B, T, 22, 9)) -> embeddings (B, embed_dim)``, unit norm."""
 
     def __init__(self, cfg: EncoderConfig = EncoderConfig()):
         super().__init__()
         self.cfg = cfg
         H, J = cfg.hidden, len(BODY_PARENTS)
         self.inp = nn.Linear(FEATURES * cfg.patch_frames, H)
-        self.cond = nn.Sequential(nn.Linear(CONDITION_FEATURES, H), nn.GELU(), nn.Linear(H, H))
         self.joint = nn.Parameter(torch.randn(J, H) * 0.02)
         hops = np.minimum(hop_distances(BODY_PARENTS), cfg.max_hops)
         self.register_buffer("hops", torch.as_tensor(hops), persistent=False)
@@ -129,10 +129,10 @@ class SemanticEncoderNet(nn.Module):
         ang = t[:, None] * freq[None]
         return torch.cat([torch.sin(ang), torch.cos(ang)], dim=-1)
 
-    def forward(self, features: torch.Tensor, condition: torch.Tensor) -> torch.Tensor:
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
         x = patch_tokens(features, self.cfg.patch_frames)
         P = x.shape[1]
-        x = self.inp(x) + self.cond(condition)[:, None] + self.joint + self._time_positions(P, x.dtype)[None, :, None]
+        x = self.inp(x) + self.joint + self._time_positions(P, x.dtype)[None, :, None]
         bias = self.hop_bias(self.hops).permute(2, 0, 1).to(x.dtype)  # (heads, J, J)
         for block in self.blocks:
             x = block(x, bias)

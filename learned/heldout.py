@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from learned.encoder import SemanticEncoderNet
-from learned.features import ENCODER_FPS, window_features
+from learned.features import ENCODER_FPS, standard_body_features
 from learned.training_set import TrainingSet
 from learned.wrong_motions import frozen_arm, mirrored, shifted
 
@@ -69,8 +69,8 @@ def embed_positions(model: SemanticEncoderNet, P: np.ndarray, rest: np.ndarray, 
     out = []
     with torch.no_grad():
         for a in range(0, len(P), batch):
-            f, c = window_features(torch.as_tensor(P[a:a + batch]), torch.as_tensor(rest[a:a + batch]), ENCODER_FPS)
-            out.append(model(f, c).double().numpy())
+            f = standard_body_features(torch.as_tensor(P[a:a + batch]), torch.as_tensor(rest[a:a + batch]), ENCODER_FPS)
+            out.append(model(f).double().numpy())
     return np.concatenate(out) if out else np.zeros((0, model.cfg.embed_dim))
 
 

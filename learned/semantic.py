@@ -30,8 +30,8 @@ from learned.features import (
     clip_windows,
     rest_body_positions,
     resample_frames,
+    standard_body_features,
     torch_forward_positions,
-    window_features,
     window_starts,
 )
 
@@ -75,11 +75,10 @@ class SemanticModel:
         long clips).
         """
         P = clip_windows(resample_frames(positions, fps), self.window_frames)
-        features, condition = window_features(P, rest[None].expand(P.shape[0], -1, -1), ENCODER_FPS)
+        features = standard_body_features(P, rest[None].expand(P.shape[0], -1, -1), ENCODER_FPS)
         if batch is None or P.shape[0] <= batch:
-            return self.model(features, condition)
-        return torch.cat([self.model(features[a:a + batch], condition[a:a + batch])
-                          for a in range(0, P.shape[0], batch)])
+            return self.model(features)
+        return torch.cat([self.model(features[a:a + batch]) for a in range(0, P.shape[0], batch)])
 
     def embed(self, skeleton: Skeleton, mapping: RigMapping, motion: Motion) -> np.ndarray:
         """Window embeddings (W, D), float64, of ``motion`` on its rig (unit rows)."""

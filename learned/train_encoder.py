@@ -14,8 +14,8 @@ stopped (``resume=True``).
 
 Default budget (``TrainConfig()``, 2 cores): 42,680 views of 440
 identities (64 CMU clips, 97 views each; 339 train, 41 validation, 60 test),
-60 epochs of 11 batches of 128 windows and 32 wrong motions: 26 minutes,
-after 15 minutes of building the set with two processes (measured on this
+60 epochs of 11 batches of 128 windows and 64 wrong motions: 23 minutes,
+after 4-5 minutes of building the set with two processes (measured on this
 project's 2-core machine). ``QUICK``
 trains a few steps for tests.
 """
@@ -34,7 +34,7 @@ from tqdm import tqdm
 from learned.checkpoint import save_encoder, save_resume_state, state_for_resume
 from learned.contrastive import supervised_contrastive_loss
 from learned.encoder import EncoderConfig, SemanticEncoderNet
-from learned.features import ENCODER_FPS, window_features
+from learned.features import ENCODER_FPS, ENCODER_INPUTS, standard_body_features
 from learned.training_set import TrainingSet
 from learned.wrong_motions import hard_negatives
 
@@ -53,18 +53,17 @@ class TrainConfig:
     temperature: float = 0.1
     seed: int = 0
     threads: int = 2
-    hard_negatives: int = 32  # wrong motions per batch (``wrong_motions.hard_negatives``), negatives of every anchor
+    hard_negatives: int = 64  # wrong motions per batch (``wrong_motions.hard_negatives``), negatives of every anchor
 
 
 QUICK = TrainConfig(epochs=8, identities_per_batch=4, views_per_identity=3, hard_negatives=3)
 
 
-def batch_tensors(ts: TrainingSet, views: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Features (B, T, 22, 9), condition (B, 22, 4) and identity labels (B,) of the given views."""
+def batch_tensors(ts: TrainingSet, views: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """Features (B, T, 22, 9) and identity labels (B,) of the given views."""
     P = torch.as_tensor(ts.positions[views])
     rest = torch.as_tensor(ts.rest[views])
-    features, condition = window_features(P, rest, ENCODER_FPS)
-    return features, condition, torch.as_tensor(ts.identity[views])
+    return standard_body_features(P, rest, ENCODER_FPS), torch.as_tensor(ts.identity[views])
 
 
 def sample_views(ts: TrainingSet, identities: np.ndarray, per_identity: int, rng: np.random.Generator) -> np.ndarray:
@@ -84,8 +83,8 @@ def validation_loss(model: SemanticEncoderNet, ts: TrainingSet, views: np.ndarra
     """The contrastive loss of ``views`` in one batch, without gradients."""
     model.eval()
     with torch.no_grad():
-        f, c, y = batch_tensors(ts, views)
-        loss = float(supervised_contrastive_loss(model(f, c), y, temperature))
+        f, y = batch_tensors(ts, views)
+        loss = float(supervised_contrastive_loss(model(f), y, temperature))
     model.train()
     return loss
 
@@ -114,7 +113,7 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
     state = {"epoch": 0, "history": [], "best_val": float("inf"), "best_epoch": -1,
              "initial_val_loss": validation_loss(model, ts, val_views, config.temperature)}
     resume_path = out / "resume.pt"
-    meta = {"training": {"train": asdict(config), "manifest_hash": ts.manifest_hash, "views": int(ts.positions.shape[0]),
+    meta = {"inputs": ENCODER_INPUTS, "training": {"train": asdict(config), "manifest_hash": ts.manifest_hash, "views": int(ts.positions.shape[0]),
                          "identities": {s: int(_identities_in(ts, s).size) for s in ("train", "val", "test")},
                          "window_frames": int(ts.positions.shape[1])}}
     if resume and resume_path.is_file():
@@ -140,13 +139,12 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
             if ids.size < 2:  # a lone identity has no negatives
                 ids = np.concatenate([ids, rng.choice(np.setdiff1d(train_ids, ids), 1)])
             views = sample_views(ts, ids, config.views_per_identity, rng)
-            f, c, y = batch_tensors(ts, views)
+            f, y = batch_tensors(ts, views)
             if config.hard_negatives:
                 P, R = hard_negatives(ts, views, config.hard_negatives, rng)
-                fn, cn = window_features(torch.as_tensor(P), torch.as_tensor(R), ENCODER_FPS)
-                f, c = torch.cat([f, fn]), torch.cat([c, cn])
+                f = torch.cat([f, standard_body_features(torch.as_tensor(P), torch.as_tensor(R), ENCODER_FPS)])
                 y = torch.cat([y, -1 - torch.arange(len(P), dtype=y.dtype)])  # a label of their own each
-            loss = supervised_contrastive_loss(model(f, c), y, config.temperature)
+            loss = supervised_contrastive_loss(model(f), y, config.temperature)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from learned.checkpoint import load_encoder
+from learned.features import ENCODER_INPUTS
 from refm_opt.cli import main
 
 
@@ -59,6 +60,20 @@ def test_bad_checkpoint_is_named(tmp_path):
         load_encoder(tmp_path / "enc")
     with pytest.raises(InputError, match="missing"):
         load_encoder(tmp_path / "absent")
+
+
+def test_an_encoder_trained_on_other_inputs_is_refused(quick_run, tmp_path):
+    """A checkpoint from before the standard body (no ``inputs`` entry) would give meaningless embeddings."""
+    import shutil
+
+    from refm_opt.errors import InputError
+
+    meta = json.loads((quick_run / "encoder.json").read_text())
+    assert meta["inputs"] == ENCODER_INPUTS
+    shutil.copyfile(quick_run / "encoder.safetensors", tmp_path / "old.safetensors")
+    (tmp_path / "old.json").write_text(json.dumps({k: v for k, v in meta.items() if k != "inputs"}))
+    with pytest.raises(InputError, match="old.json.*|retrain"):
+        load_encoder(tmp_path / "old")
 
 
 def test_clip_split_keeps_each_clip_in_one_split():
