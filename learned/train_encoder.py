@@ -113,7 +113,8 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
     state = {"epoch": 0, "history": [], "best_val": float("inf"), "best_epoch": -1,
              "initial_val_loss": validation_loss(model, ts, val_views, config.temperature)}
     resume_path = out / "resume.pt"
-    meta = {"inputs": ENCODER_INPUTS, "training": {"train": asdict(config), "manifest_hash": ts.manifest_hash, "views": int(ts.positions.shape[0]),
+    meta = {"inputs": ENCODER_INPUTS,
+            "training": {"train": asdict(config), "manifest_hash": ts.manifest_hash, "views": int(ts.positions.shape[0]),
                          "identities": {s: int(_identities_in(ts, s).size) for s in ("train", "val", "test")},
                          "window_frames": int(ts.positions.shape[1])}}
     if resume and resume_path.is_file():
