@@ -83,7 +83,6 @@ _OFFSET_JOINTS = torch.as_tensor([BODY_JOINTS.index(n) for n in STANDARD_OFFSETS
 _FIRST_CHILD = tuple(next((c for c, p in enumerate(BODY_PARENTS) if p == j), j) for j in range(len(BODY_PARENTS)))
 
 
-
 def _standard_chains() -> torch.Tensor:
     """(22, 22) float64: entry (j, k) is bone k's standard length where joint k is joint j or one of its
     ancestors (below the hips), else 0; times the unit bone directions it gives the standard pose."""

@@ -72,8 +72,9 @@ def test_an_encoder_trained_on_other_inputs_is_refused(quick_run, tmp_path):
     assert meta["inputs"] == ENCODER_INPUTS
     shutil.copyfile(quick_run / "encoder.safetensors", tmp_path / "old.safetensors")
     (tmp_path / "old.json").write_text(json.dumps({k: v for k, v in meta.items() if k != "inputs"}))
-    with pytest.raises(InputError, match="old.json.*|retrain"):
+    with pytest.raises(InputError, match="retrain") as refused:
         load_encoder(tmp_path / "old")
+    assert "old.json" in str(refused.value)
 
 
 def test_clip_split_keeps_each_clip_in_one_split():
