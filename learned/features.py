@@ -123,13 +123,15 @@ def rest_body_positions(skeleton: Skeleton, mapping: RigMapping) -> np.ndarray:
     return skeleton.rest_world[0][body_rig_joints(skeleton, mapping)]
 
 
+def _leg_lengths(rest: torch.Tensor) -> torch.Tensor:
+    """Hip-knee-ankle length (B, 2) of each leg (left, right) of rest body positions (B, 22, 3)."""
+    return torch.stack([torch.linalg.norm(rest[:, idx[1:]] - rest[:, idx[:-1]], dim=-1).sum(-1)
+                        for idx in ([BODY_JOINTS.index(n) for n in chain] for chain in _LEGS)], dim=-1)
+
+
 def leg_length(rest: torch.Tensor) -> torch.Tensor:
     """Mean hip-knee-ankle length (B,) of rest body positions (B, 22, 3)."""
-    total = 0.0
-    for chain in _LEGS:
-        idx = [BODY_JOINTS.index(n) for n in chain]
-        total = total + torch.linalg.norm(rest[:, idx[1:]] - rest[:, idx[:-1]], dim=-1).sum(-1)
-    return torch.clamp(total / len(_LEGS), min=1e-3)
+    return torch.clamp(_leg_lengths(rest).mean(dim=-1), min=1e-3)
 
 
 def _safe_unit(v: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
@@ -226,11 +228,7 @@ def longer_leg(rest: torch.Tensor) -> torch.Tensor:
     """Hip-knee-ankle length (B,) of the longer leg of rest body positions (B, 22, 3): the scale a copy gives
     the root path (the hips height of ``refm_opt.retarget.copy_init`` stands on the longer leg), without
     relying on the rest pose standing upright."""
-    lengths = []
-    for chain in _LEGS:
-        idx = [BODY_JOINTS.index(n) for n in chain]
-        lengths.append(torch.linalg.norm(rest[:, idx[1:]] - rest[:, idx[:-1]], dim=-1).sum(-1))
-    return torch.clamp(torch.maximum(*lengths), min=1e-3)
+    return torch.clamp(_leg_lengths(rest).max(dim=-1).values, min=1e-3)
 
 
 def standard_body_features(P: torch.Tensor, rest: torch.Tensor, fps: float) -> torch.Tensor:

@@ -15,7 +15,7 @@ stopped (``resume=True``).
 Default budget (``TrainConfig()``, 2 cores): 42,680 views of 440
 identities (64 CMU clips, 97 views each; 339 train, 41 validation, 60 test),
 60 epochs of 11 batches of 128 windows and 64 wrong motions: 23 minutes,
-after 4-5 minutes of building the set with two processes (measured on this
+after about 4 minutes of building the set with two processes (measured on this
 project's 2-core machine). ``QUICK``
 trains a few steps for tests.
 """

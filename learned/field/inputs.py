@@ -2,15 +2,15 @@
 
 Per frame and body joint (``TOKEN_FEATURES`` = 14):
 
-- the encoder's motion features of the current motion (``learned.features.window_features``: pose
+- the body's own motion features of the current motion (``learned.features.window_features``: pose
   relative to the hips, bone directions and root path, velocity; in leg lengths, turned to the first
-  frame's heading), 9;
+  frame's heading; the encoder reads the standard body's instead), 9;
 - the change from the initial motion, ``q * conj(q0)`` with w >= 0, 4;
 - whether the solver may edit the joint (it is editable and the rig has it itself), 1.
 
-Per body joint, the target condition (``CONDITION_FEATURES`` = 7): the encoder's rest condition (rest
-pose relative to the hips and bone length, in leg lengths, 4), the **shape descriptor** of the skinned
-mesh (``TargetDescriptor``: the RMS distance of the vertices the joint's bone drives to its rest
+Per body joint, the target condition (``CONDITION_FEATURES`` = 7): the rest condition of
+``window_features`` (rest pose relative to the hips and bone length, in leg lengths, 4), the **shape
+descriptor** of the skinned mesh (``TargetDescriptor``: the RMS distance of the vertices the joint's bone drives to its rest
 position and the share of the mesh's vertices it drives, 2), and whether the rig lacks the joint (it
 then reads its nearest mapped ancestor, 1). The source condition is the mean of the source's window
 embeddings (E_sem's target); the step index is an integer.
