@@ -3,14 +3,15 @@
 Each variant builds its own samples (its energy and inputs), trains the small field on them and refines
 held-out pairs through ``--refine learned`` with its own energy:
 
-- ``full``: the shipped recipe (gradient target, E_sem weight 0.5, canonical inputs, S = 4 and K = 4);
+- ``full``: the shipped recipe (gradient target, the default E_sem weight 1.0, canonical inputs, S = 4 and K = 4);
 - ``no_canonicaliser``: the field's motion features left in the world's axes, not turned to the window's
   first heading (``FieldConfig.canonical``), samples rebuilt and field retrained;
 - ``no_semantic``: no E_sem in the energy the samples imitate and the refinement minimises, and no
   semantic conditioning (the field's source embedding is zero);
 - ``one_step``: no progressive refinement: one state per window (S = 1) and one refinement step (K = 1),
   the same backbone and energy;
-- ``sem_0.1``, ``sem_0.2``: E_sem's weight lambda_sem (0.5 in ``full``), targets rebuilt.
+- ``sem_0.1``, ``sem_0.2``, ``sem_0.5``: E_sem's weight lambda_sem (the report's grid; 1.0 in ``full``),
+  targets rebuilt.
 
 Training set: ``--pairs`` of ``refm train-field``'s training pairs, spread over them (a reduced set);
 cosine on its held-out pairs (the encoder's test clips x the Quaternius characters). Refinement pairs:
@@ -53,13 +54,14 @@ from evaluation.script import run_script
 class Variant:
     """One row of the table: what it changes against ``full``."""
 
-    sem: float = 0.5  # E_sem's weight (0: no E_sem and no semantic conditioning)
+    sem: float = EnergyConfig().sem  # E_sem's weight (0: no E_sem and no semantic conditioning)
     canonical: bool = True
     states: int = 4  # S, and the refinement's K
 
 
 VARIANTS = {"full": Variant(), "no_canonicaliser": Variant(canonical=False), "no_semantic": Variant(sem=0.0),
-            "one_step": Variant(states=1), "sem_0.1": Variant(sem=0.1), "sem_0.2": Variant(sem=0.2)}
+            "one_step": Variant(states=1), "sem_0.1": Variant(sem=0.1), "sem_0.2": Variant(sem=0.2),
+            "sem_0.5": Variant(sem=0.5)}
 UNSEEN_MIXES = 4  # MPFB2 mixes beyond the training ones, refined on
 
 

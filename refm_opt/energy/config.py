@@ -1,4 +1,4 @@
-"""Energy configuration: the report's weights as defaults, E_pen's doubled (read from TOML by
+"""Energy configuration: the report's weights as defaults, E_sem's and E_pen's doubled (read from TOML by
 ``refm_opt.io.config_file``)."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ ENERGY_REVISION = 2
 @dataclass(frozen=True)
 class EnergyConfig:
     """Weights of ``E = w_sem E_sem + w_init E_init + w_pen E_pen + w_smo E_smo + w_curv E_curv``: the report's,
-    but for ``pen`` (measured, see below).
+    but for ``sem`` and ``pen`` (measured, see below).
 
     ``dt`` is the time step of ``E_curv``'s acceleration (the report: 1/60 s),
     the same whatever the clip's frame rate: in natural units (``energy.problem``)
@@ -29,11 +29,16 @@ class EnergyConfig:
     encoder is installed; reports say so).
     """
 
-    sem: float = 0.5
+    # The report's is 0.5 (``[refine.energy] sem = 0.5``). With the standard-body encoder, over the 64 shared clips x
+    # 8 presets (ik -> ik+direct, evaluation.run_dataset), 0.5 lowers the mean Sem_sim by 0.0012 [-0.0025, -0.0000]
+    # and 1.0 keeps it (+0.0001 [-0.0006, +0.0008]), for strict Pen -65.0% against -71.1% and limb Pen -13.7%
+    # against -14.2%; Curv -0.1% against -0.2%.
+    sem: float = 1.0
     init: float = 0.1
     # The report's is 2.0 (``[refine.energy] pen = 2.0``). Over the 64 shared clips x 8 presets (ik -> ik+direct,
     # evaluation.run_dataset) 4.0 lowers strict Pen by 75.1% against 69.3% with 2.0 and limb Pen by 14.5% against
-    # 13.9%; Curv -0.3% against -0.4%, Sem_sim +0.4% against +0.5%, the same refinement time.
+    # 13.9%; Curv -0.3% against -0.4%, Sem_sim +0.4% against +0.5%, the same refinement time (measured with the
+    # previous encoder and E_sem's weight 0.5).
     pen: float = 4.0
     smo: float = 0.1
     curv: float = 0.1

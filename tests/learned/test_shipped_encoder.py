@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from learned.shipped import shipped_encoder_path
+from refm_opt.energy.config import EnergyConfig
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.refine_direct import refine_direct
 from refm_opt.skeleton import Motion
@@ -44,7 +45,7 @@ def test_direct_refinement_uses_e_sem_by_default(demo_clip, demo_target):
     result = retarget(demo_clip, demo_target, RetargetOptions(frames="0:30"))
     _, report = refine_direct(result.pair, result.motion)
     energy = report["energy"]
-    assert energy["sem"].startswith("on") and energy["weights"]["sem"] == 0.5
+    assert energy["sem"].startswith("on") and energy["weights"]["sem"] == EnergyConfig().sem > 0
     assert "sem" in energy["terms"]["initial"] and 0.0 <= energy["terms"]["initial"]["sem"] < 0.1
     assert all(b <= a for a, b in zip(energy["history"], energy["history"][1:]))
 
