@@ -79,6 +79,8 @@ STANDARD_OFFSETS = {
     "Neck": (0.0, 0.991, 0.135), "LeftShoulder": (0.375, 0.90, 0.21), "RightShoulder": (-0.375, 0.90, 0.21),
 }
 _OFFSET_JOINTS = torch.as_tensor([BODY_JOINTS.index(n) for n in STANDARD_OFFSETS])
+# Parent of each body joint (the hips its own: its bone has zero length), as an index tensor.
+_PARENT_INDEX = torch.as_tensor([max(p, 0) for p in BODY_PARENTS])
 # First body child of each body joint (itself for a leaf), where a zero-length bone takes its direction.
 _FIRST_CHILD = tuple(next((c for c, p in enumerate(BODY_PARENTS) if p == j), j) for j in range(len(BODY_PARENTS)))
 
@@ -181,8 +183,7 @@ def window_features(P: torch.Tensor, rest: torch.Tensor, fps: float,
     rot = lambda v: _turn(v, fx, fz)
     hips = P[:, :, :1]
     rel = rot(P - hips) / s
-    parents = torch.as_tensor([max(p, 0) for p in BODY_PARENTS])
-    bones = _safe_unit(rot(P - P[:, :, parents]), 1e-4 * s)
+    bones = _safe_unit(rot(P - P[:, :, _PARENT_INDEX]), 1e-4 * s)
     path = rot(hips - P[:, :1, :1]) / s
     direction = torch.cat([path, bones[:, :, 1:]], dim=2)
     if T > 1:
@@ -194,15 +195,14 @@ def window_features(P: torch.Tensor, rest: torch.Tensor, fps: float,
     features = torch.cat([rel, direction, vel], dim=-1)
     s_rest = s[:, 0]  # (B, 1, 1)
     rest_rel = _turn(rest - rest[:, :1], *_heading(rest)) / s_rest
-    rest_len = torch.linalg.norm(rest - rest[:, parents], dim=-1, keepdim=True) / s_rest
+    rest_len = torch.linalg.norm(rest - rest[:, _PARENT_INDEX], dim=-1, keepdim=True) / s_rest
     return features, torch.cat([rest_rel, rest_len], dim=-1)
 
 
 def _effective_directions(bones: torch.Tensor, rest: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     """Unit bone directions (B, T, 22, 3) with each zero-length rest bone's replaced by its first body child's
     (followed down while the child's is zero too); ``rest`` (B, 22, 3), ``s`` (B,) leg lengths."""
-    parents = torch.as_tensor([max(p, 0) for p in BODY_PARENTS])
-    degenerate = torch.linalg.norm(rest - rest[:, parents], dim=-1) < 1e-3 * s[:, None]  # (B, 22)
+    degenerate = torch.linalg.norm(rest - rest[:, _PARENT_INDEX], dim=-1) < 1e-3 * s[:, None]  # (B, 22)
     degenerate[:, 0] = False
     child = torch.as_tensor(_FIRST_CHILD)
     source = torch.arange(len(BODY_PARENTS)).expand_as(degenerate)
@@ -243,8 +243,7 @@ def standard_body_features(P: torch.Tensor, rest: torch.Tensor, fps: float) -> t
     """
     T = P.shape[1]
     s, h = leg_length(rest), longer_leg(rest)[:, None, None, None]
-    parents = torch.as_tensor([max(p, 0) for p in BODY_PARENTS])
-    bones = _effective_directions(_safe_unit(P - P[:, :, parents], 1e-4 * s[:, None, None, None]), rest, s)
+    bones = _effective_directions(_safe_unit(P - P[:, :, _PARENT_INDEX], 1e-4 * s[:, None, None, None]), rest, s)
     unit = lambda name: bones[:, :, BODY_JOINTS.index(name)]  # noqa: E731
     fx, fz = _facing((unit("LeftUpLeg") - unit("RightUpLeg"))[:, 0])
     rot = lambda v: _turn(v, fx, fz)  # noqa: E731
