@@ -52,7 +52,8 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
                         f"default {DEFAULT_ALIGNMENT}")
     p.add_argument("--animation", default="0", help="glTF or FBX source: animation (FBX: take) index or name")
     p.add_argument("--steps", type=int,
-                   help=f"--refine direct: at most K solver steps (default {SolverConfig.steps}; overrides --config)")
+                   help=f"--refine direct: at most K solver steps (default: the solver preset's, {DirectConfig().solver.steps} "
+                        f"for {DEFAULT_SOLVER}, {SolverConfig.steps} for the others; overrides --config)")
     p.add_argument("--solver", choices=tuple(SOLVER_PRESETS),
                    help=f"--refine direct: solver preset (default {DEFAULT_SOLVER}; adaptive: a searched step on the "
                         "time-smoothed gradient; quasi-newton: that with an L-BFGS memory; smoothed: the report's grid "

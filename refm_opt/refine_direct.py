@@ -85,16 +85,21 @@ PARALLEL_WINDOWS = 24  # solve windows in worker processes from this many window
 IN_FLIGHT = 2  # windows submitted per worker ahead of the results taken
 
 
-# Named solvers: (temporal_sigma_s, SolverConfig). ``report``: the report's raw projected gradient, RMS
-# normalised, on the grid A = {0, 0.02, 0.05, 0.1}; ``smoothed``: the gradient low-passed over time and
-# max-normalised, on the same grid; ``adaptive``: ``smoothed`` with the adaptive line search;
-# ``quasi-newton``: ``adaptive`` with a 3-pair L-BFGS memory (``solver.quasi_newton_direction``).
+# Named solvers: (temporal_sigma_s, SolverConfig), each with its K. ``report``: the report's raw projected gradient,
+# RMS normalised, on the grid A = {0, 0.02, 0.05, 0.1}, K = 4; ``smoothed``: the gradient low-passed over time and
+# max-normalised, on the same grid, K = 4 (the default before); ``adaptive``: ``smoothed`` with the adaptive line
+# search, K = 4; ``quasi-newton`` (the default): ``adaptive`` with a 3-pair L-BFGS memory
+# (``solver.quasi_newton_direction``) and K = ``DEFAULT_STEPS``.
 DEFAULT_SOLVER = "quasi-newton"
+# Over the 64 shared clips x 8 presets (ik -> ik+direct, evaluation.run_dataset), K = 8 lowers strict Pen by 77.1%
+# where K = 4 gave 65.0%, with Sem_sim +0.0007 against +0.0001 and the same Curv (-0.2% and -0.1%), for 1.8x the
+# solve time of a 480-frame clip (evaluation.compare_runtime) and 27% more time per 120-frame clip end to end.
+DEFAULT_STEPS = 8
 SOLVER_PRESETS = {
     "report": (0.0, SolverConfig(normalise="rms")),
     "smoothed": (10.0 / 60.0, SolverConfig(normalise="max")),
     "adaptive": (10.0 / 60.0, SolverConfig(normalise="max", line_search="adaptive")),
-    "quasi-newton": (10.0 / 60.0, SolverConfig(normalise="max", line_search="adaptive", memory=3)),
+    "quasi-newton": (10.0 / 60.0, SolverConfig(steps=DEFAULT_STEPS, normalise="max", line_search="adaptive", memory=3)),
 }
 
 
@@ -115,11 +120,12 @@ class DirectConfig:
     contact_hold: bool = True  # hold each leg while the source's foot is in contact (``contact_hold``)
 
     def with_solver(self, name: str) -> "DirectConfig":
-        """This config with the solver preset ``name`` (``SOLVER_PRESETS``): its direction smoothing and solver."""
+        """This config with the solver preset ``name`` (``SOLVER_PRESETS``): its direction smoothing and solver, K
+        included (``--steps`` applies after it)."""
         if name not in SOLVER_PRESETS:
             raise InputError(f"unknown --solver {name!r}; known: {', '.join(SOLVER_PRESETS)}")
         sigma, solver = SOLVER_PRESETS[name]
-        return replace(self, temporal_sigma_s=sigma, solver=replace(solver, steps=self.solver.steps))
+        return replace(self, temporal_sigma_s=sigma, solver=solver)
 
     def __post_init__(self) -> None:
         if self.mask not in MASKS:

@@ -6,6 +6,7 @@ from refm_opt.config import SCHEMA_VERSION, RetargetConfig, retarget_config
 from refm_opt.errors import InputError
 from refm_opt.io.config_file import read_retarget_config
 from refm_opt.pipeline import RetargetOptions, retarget
+from refm_opt.refine_direct import DEFAULT_STEPS
 
 FULL = """
 schema_version = 1
@@ -71,4 +72,4 @@ def test_command_line_overrides_and_the_report_carries_the_tree(demo_clip, demo_
     report = retarget(demo_clip, demo_target, RetargetOptions(frames="0:5", config=over)).report
     assert report["schema_version"] == SCHEMA_VERSION == report["config"]["schema_version"]
     assert report["config"]["refine"]["mask"] == "limbs_spine" and report["config"]["init"]["ik"]["hands"]
-    assert RetargetOptions(config=over).mask == "limbs_spine" and RetargetConfig().refine.solver.steps == 4
+    assert RetargetOptions(config=over).mask == "limbs_spine" and RetargetConfig().refine.solver.steps == DEFAULT_STEPS

@@ -177,12 +177,15 @@ def test_adaptive_search_without_a_gradient_backtracks(noisy):
 
 def test_solver_presets_and_their_checks():
     from refm_opt.errors import InputError
-    from refm_opt.refine_direct import SOLVER_PRESETS, DirectConfig
+    from refm_opt.refine_direct import DEFAULT_STEPS, SOLVER_PRESETS, DirectConfig
 
     assert DirectConfig().solver == SOLVER_PRESETS["quasi-newton"][1] and DirectConfig().solver.memory == 3
     report = DirectConfig().with_solver("report")
     assert report.temporal_sigma_s == 0.0 and report.solver.line_search == "grid" and report.solver.normalise == "rms"
     assert DirectConfig().with_solver("smoothed").solver == SOLVER_PRESETS["smoothed"][1]
+    # Each preset brings its K: the report's and the earlier default's 4 whatever K the config had.
+    assert DirectConfig().solver.steps == DEFAULT_STEPS and report.solver.steps == 4
+    assert replace(DirectConfig(), solver=SolverConfig(steps=2)).with_solver("smoothed").solver.steps == 4
     with pytest.raises(InputError, match="unknown --solver"):
         DirectConfig().with_solver("fastest")
     with pytest.raises(InputError, match="line_search"):
