@@ -26,10 +26,11 @@ order). Steps are scaled so that the largest quaternion change is the step
 size (``SolverConfig.normalise = "max"``). The step itself comes from the
 adaptive line search (``solver.adaptive_step``): a trial step, shorter ones
 where it does not descend, one model step where it does. ``--solver``
-names the presets (``SOLVER_PRESETS``): ``quasi-newton`` (the default:
-``adaptive`` with an L-BFGS memory over the steps), ``adaptive``,
-``smoothed`` (the same direction on the report's grid of step sizes, the
-default before) and ``report`` (the report's raw gradient on that grid).
+names the presets (``SOLVER_PRESETS``), each with its K: ``quasi-newton``
+(the default: ``adaptive`` with an L-BFGS memory over the steps, K = 8),
+``adaptive``, ``smoothed`` (the same direction on the report's grid of step
+sizes, the default before) and ``report`` (the report's raw gradient on that
+grid), these three with the report's K = 4.
 
 Clip length: clips of up to ``window_frames`` frames are solved whole; longer
 ones in windows of that length overlapping by ``overlap_frames``, each solved
