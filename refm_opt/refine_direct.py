@@ -94,7 +94,8 @@ IN_FLIGHT = 2  # windows submitted per worker ahead of the results taken
 DEFAULT_SOLVER = "quasi-newton"
 # Over the 64 shared clips x 8 presets (ik -> ik+direct, evaluation.run_dataset), K = 8 lowers strict Pen by 77.1%
 # where K = 4 gave 65.0%, with Sem_sim +0.0007 against +0.0001 and the same Curv (-0.2% and -0.1%), for 1.8x the
-# solve time of a 480-frame clip (evaluation.compare_runtime) and 27% more time per 120-frame clip end to end.
+# solve time of a 480-frame clip (evaluation.compare_runtime) and 27-48% more time per clip end to end
+# (evaluation.run_dataset, evaluation.bench_batch).
 DEFAULT_STEPS = 8
 SOLVER_PRESETS = {
     "report": (0.0, SolverConfig(normalise="rms")),
