@@ -18,8 +18,8 @@ Per run: the solve time (s, builds excluded), the final energy (summed over wind
 strict Pen, Curv, Sem_sim, foot skate and the target's vertex count. ``--end-to-end``: per pair and method
 that the CLI runs (``direct``, and the learned ones with the packaged field), the wall time of ``refm
 retarget --init ik --refine METHOD --steps 4`` in a fresh process (start-up, loading, IK and builds
-included). ``runtime_scaling`` adds the batch throughput (``--batch-sizes``) and the cost against clip
-length (``--lengths``).
+included). ``runtime_scaling`` adds the batch throughput (``--batch-sizes``; ``--batch-processes`` with the
+clips dealt into processes) and the cost against clip length (``--lengths``).
 
 Prints a JSON line per run, then a table of medians over pairs per method and K, and writes an
 energy-versus-time plot (``--plot``, PNG: median final energy against median solve time per method, one
@@ -27,7 +27,7 @@ point per K). Usage::
 
     python -m evaluation.compare_runtime [--data DIR] [--pairs 6] [--max-frames 480] [--steps 1,2,4,8]
         [--methods direct,learned,learned+direct,converged] [--field PATH] [--flow-field PATH]
-        [--converged 40] [--end-to-end] [--batch-sizes 1,8,64] [--lengths 60,240,960,3840]
+        [--converged 40] [--end-to-end] [--batch-sizes 1,8,64] [--batch-processes 2] [--lengths 60,240,960,3840]
         [--plot energy_time.png] [--quick]
 """
 
@@ -217,6 +217,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--end-to-end", action="store_true", help="also time the CLI per pair and method (fresh processes)")
     ap.add_argument("--batch-sizes", default="", help="learned batch sizes for the throughput (e.g. 1,8,64)")
     ap.add_argument("--batch-frames", type=int, default=120, help="frames of each clip of the throughput run")
+    ap.add_argument("--batch-processes", type=int, default=1,
+                    help="N > 1: also both methods with the throughput clips dealt into N processes")
     ap.add_argument("--lengths", default="", help="clip lengths (frames at 60 fps) for the cost-length run")
     ap.add_argument("--plot", help="energy-versus-time PNG")
     ap.add_argument("--quick", action="store_true", help="the embedded demo clip and character")

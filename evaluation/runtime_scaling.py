@@ -6,6 +6,9 @@ each with its source frames). ``direct``: every clip refined by ``refine_direct`
 does not batch; its E_pen worker on, as in the rest of the comparison); ``learned`` at batch size B: the
 clips in groups of B through ``refine_learned_batch`` (one forward of the field per step for the whole
 group, then each clip's line search). Clips per second, and the mean final energy over the clips.
+``--batch-processes N`` (N > 1) adds both methods with the clips dealt into N processes, one thread each
+(``throughput_processes``): one refinement leaves part of the machine idle, so that is the fastest direct
+reference for a set of clips, and the learned rows are compared with it too.
 
 **Cost against clip length** (``--lengths 60,240,960,3840``): the pair whose IK retargeting at 60 fps is
 longest, its first N frames (the clip repeated where it is shorter, the repeat noted), direct and learned
@@ -65,8 +68,9 @@ def _final_energy(report: dict) -> float:
     return float(report["energy"]["history"][-1])
 
 
-def throughput_rows(clips: list, sizes: list[int], field_path, steps: int = 4) -> list[dict]:
-    """Clips per second and mean final energy of direct (one by one) and learned at each batch size."""
+def throughput_rows(clips: list, sizes: list[int], field_path, steps: int = 4, processes: int = 1) -> list[dict]:
+    """Clips per second and mean final energy of direct (one by one) and learned at each batch size, in this
+    process; with ``processes`` > 1 also of both (learned at the largest size) in that many processes."""
     from learned.field.refine import refine_learned_batch
 
     options = RetargetOptions(init="ik", refine="learned", config=RetargetConfig().with_overrides(steps=steps))
@@ -76,15 +80,19 @@ def throughput_rows(clips: list, sizes: list[int], field_path, steps: int = 4) -
     t0 = time.perf_counter()
     direct = [refine_direct(p, m, options.config.refine)[1] for p, m in clips]
     seconds = time.perf_counter() - t0
-    rows = [{"throughput": "direct", "batch": 1, "clips": len(clips), "seconds": seconds,
+    rows = [{"throughput": "direct", "batch": 1, "processes": 1, "clips": len(clips), "seconds": seconds,
              "clips_per_s": len(clips) / seconds, "energy": float(np.mean([_final_energy(r) for r in direct]))}]
     for size in sizes:
         t0 = time.perf_counter()
         reports = [r for a in range(0, len(clips), size)
                    for _, r in refine_learned_batch(clips[a:a + size], options, field_path)]
         seconds = time.perf_counter() - t0
-        rows.append({"throughput": "learned", "batch": size, "clips": len(clips), "seconds": seconds,
+        rows.append({"throughput": "learned", "batch": size, "processes": 1, "clips": len(clips), "seconds": seconds,
                      "clips_per_s": len(clips) / seconds, "energy": float(np.mean([_final_energy(r) for r in reports]))})
+    if processes > 1:
+        from evaluation.throughput_processes import split_row
+
+        rows += [split_row(method, clips, max(sizes), field_path, processes, steps) for method in ("direct", "learned")]
     return rows
 
 
@@ -133,10 +141,11 @@ def run_scaling(pairs: list, args) -> None:
     retargeted = _retargeted(pairs)
     if args.batch_sizes:
         sizes = [int(b) for b in args.batch_sizes.split(",")]
-        rows = throughput_rows(batch_clips(retargeted, args.batch_frames, max(sizes)), sizes, field)
+        rows = throughput_rows(batch_clips(retargeted, args.batch_frames, max(sizes)), sizes, field,
+                               processes=args.batch_processes)
         for row in rows:
             print(json.dumps(row), flush=True)
-        print(markdown_table(rows, ("throughput", "batch", "clips", "seconds", "clips_per_s", "energy")))
+        print(markdown_table(rows, ("throughput", "batch", "processes", "clips", "seconds", "clips_per_s", "energy")))
     if args.lengths:
         rows = length_rows(retargeted, [int(n) for n in args.lengths.split(",")], field)
         for row in rows:

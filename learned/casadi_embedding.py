@@ -68,8 +68,9 @@ class EmbeddingCallback(ca.Callback):
         self.W, self.D = sem.num_windows(self.T, self.fps), sem.embed_dim
         self.joints, self.rest = rig_inputs(skeleton, mapping)
         self._graphs: dict = {}  # inputs key -> (q, r, emb), the last GRAPHS_KEPT forward evaluations
+        self.keep_graphs = True  # False: forward evaluations build no autograd graph (no reverse will follow)
         self._reverse = None  # CasADi keeps only a weak reference: hold the reverse Callback here
-        self.evaluations = {"forward": 0, "reverse": 0, "graph_reused": 0}
+        self.evaluations = {"forward": 0, "reverse": 0, "graph_reused": 0, "graph_built": 0}
         self.seconds = 0.0  # time spent in torch (forward and reverse), for benchmarks
         self.construct("sem_embedding", {"enable_fd": False})
 
@@ -91,19 +92,23 @@ class EmbeddingCallback(ca.Callback):
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(self.D, self.W)
 
-    def graph(self, q_values, r_values) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def graph(self, q_values, r_values, keep: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Leaf tensors q (T, J, 4), r (T, 3) and embeddings (W, D) with their autograd graph at the inputs'
-        nonzeros ``q_values`` (Q column-major: the (T, J, 4) rotations in C order) and ``r_values`` (likewise)."""
+        nonzeros ``q_values`` (Q column-major: the (T, J, 4) rotations in C order) and ``r_values`` (likewise);
+        with ``keep`` False (and no graph kept for these inputs) without autograd, and nothing is kept."""
         q_np = _values(q_values, self.T * self.J * 4)
         r_np = _values(r_values, self.T * 3)
         key = (q_np.tobytes(), r_np.tobytes())
         if key in self._graphs:
             self.evaluations["graph_reused"] += 1
             return self._graphs[key]
-        q = torch.tensor(q_np.reshape(self.T, self.J, 4), dtype=torch.float32, requires_grad=True)
-        r = torch.tensor(r_np.reshape(self.T, 3), dtype=torch.float32, requires_grad=True)
-        with torch.enable_grad():
+        q = torch.tensor(q_np.reshape(self.T, self.J, 4), dtype=torch.float32, requires_grad=keep)
+        r = torch.tensor(r_np.reshape(self.T, 3), dtype=torch.float32, requires_grad=keep)
+        with torch.set_grad_enabled(keep):
             emb = self.sem.embed_rotations(self.skeleton, self.joints, self.rest, q, r, self.fps)
+        if not keep:
+            return q, r, emb
+        self.evaluations["graph_built"] += 1
         self._graphs[key] = (q, r, emb)
         while len(self._graphs) > GRAPHS_KEPT:
             self._graphs.pop(next(iter(self._graphs)))
@@ -117,7 +122,7 @@ class EmbeddingCallback(ca.Callback):
         t0 = time.perf_counter()
         self.evaluations["forward"] += 1
         with _one_thread():
-            _, _, emb = self.graph(arg[0], arg[1])
+            _, _, emb = self.graph(arg[0], arg[1], self.keep_graphs)
         _write(res[0], emb)  # (W, D) row-major: (D, W) column-major
         self.seconds += time.perf_counter() - t0
         return 0

@@ -58,6 +58,10 @@ class SolverConfig:
     min_step: float = 1e-4  # adaptive: no step below this is tried
     max_step: float = 0.2  # adaptive: no step above this is tried
     backtracks: int = 6  # adaptive: at most this many shorter steps after a trial that does not descend
+    # adaptive, for a provider that gives no gradient (no slope to model the energy along the step, e.g. the
+    # learned field): no step below this (or min_step) is tried. On 56 held-out clips the field's steps below
+    # it lowered the final energy by 0.08% and took 38% of its solve time (``evaluation.compare_runtime``).
+    min_step_without_slope: float = 5e-3
     memory: int = 0  # quasi-Newton: (step, gradient change) pairs kept; 0: the provider's direction alone
     # No candidate whose E_sem (1 - Sem_sim over the window) is above the initialisation's: Sem_sim never falls
     # below the start's, whatever E_pen gains (the line search backtracks instead). Off when E_sem is.
@@ -76,6 +80,8 @@ class SolverConfig:
         if not (0 < self.min_step <= self.initial_step <= self.max_step and self.backtracks >= 0):
             raise InputError(f"the adaptive steps need 0 < min_step <= initial_step <= max_step and backtracks >= 0, "
                              f"got {self.min_step}, {self.initial_step}, {self.max_step} and {self.backtracks}")
+        if not self.min_step_without_slope > 0:
+            raise InputError(f"min_step_without_slope must be > 0, got {self.min_step_without_slope}")
 
 
 @dataclass(frozen=True)
@@ -156,7 +162,7 @@ class Descent:
         self.problem, self.provider, self.config = problem, provider, config
         self.with_gradient = bool(provider.needs_gradient)
         self.rot = problem.project(problem.rot0 if start is None else start)
-        self.energy, terms, self.grad = problem.evaluate(self.rot, need_gradient=self.with_gradient)
+        self.energy, terms, self.grad = problem.evaluate(self.rot, self.with_gradient, self.with_gradient)
         self.energies, self.term_hist, self.accepted = [self.energy], [terms], []
         self.reason = "max_steps"
         self.n_evals = 1
@@ -186,7 +192,9 @@ class Descent:
             self.reason, self.done = "zero_direction", True
             return
         t_search = time.perf_counter()
-        trial = _candidates(problem, self.rot, d, self.term_hist[0].get("sem") if config.sem_guard else None)
+        gradient_follows = self.with_gradient and self.step + 1 < config.steps
+        trial = _candidates(problem, self.rot, d, self.term_hist[0].get("sem") if config.sem_guard else None,
+                            gradient_follows)
         if config.line_search == "grid":
             best, n = grid_step(trial, self.energy, config.step_sizes)
         else:
@@ -202,7 +210,7 @@ class Descent:
             self.reason, self.done = "no_improvement", True
             return
         self.energy, terms, new_rot, a = best
-        if self.with_gradient and self.step + 1 < config.steps:  # the last step's gradient would go unused
+        if gradient_follows:  # the last step's gradient would go unused
             _, _, new_grad = problem.evaluate(new_rot)
             self.n_evals += 1
             if config.memory:
@@ -318,12 +326,14 @@ def quasi_newton_direction(provider: DirectionProvider, context: StepContext, pa
     return -r
 
 
-def _candidates(problem: EnergyProblem, rot: np.ndarray, d: np.ndarray, sem_ceiling: float | None = None):
+def _candidates(problem: EnergyProblem, rot: np.ndarray, d: np.ndarray, sem_ceiling: float | None = None,
+                gradient_follows: bool = True):
     """``trial(a)``: (energy, terms, rotations) of the candidate ``Pi(rot + a d)``, value only; an infinite
-    energy (never accepted) where its E_sem is above ``sem_ceiling`` (``SolverConfig.sem_guard``)."""
+    energy (never accepted) where its E_sem is above ``sem_ceiling`` (``SolverConfig.sem_guard``).
+    ``gradient_follows``: whether the accepted candidate's gradient will be evaluated (``EnergyProblem.evaluate``)."""
     def trial(a: float):
         cand = problem.project(rot + a * d)
-        e, t, _ = problem.evaluate(cand, need_gradient=False)
+        e, t, _ = problem.evaluate(cand, need_gradient=False, gradient_follows=gradient_follows)
         if sem_ceiling is not None and t.get("sem", -np.inf) > sem_ceiling:
             e = np.inf
         return e, t, cand
@@ -356,12 +366,15 @@ def adaptive_step(trial, energy: float, slope: float | None, first: float, confi
     ``slope`` is the directional derivative dE/da at a = 0 (the gradient along the direction; None for a
     provider that gives no gradient). The step ``first`` is tried; if it does not descend, shorter steps
     (the minimiser of the quadratic through E(0), slope and E(a), kept within [0.1 a, 0.5 a]; a / 4 without
-    a slope) are tried, at most ``config.backtracks`` of them and none below ``config.min_step``. After a
+    a slope) are tried, at most ``config.backtracks`` of them and none below ``config.min_step`` (without a
+    slope, none below ``config.min_step_without_slope`` either: blind quarters that far down found almost
+    nothing and cost most of a learned solve's evaluations). After a
     descending trial, one more candidate at the model's minimiser (within [a / 3, 2 a] and ``max_step``) is
     tried when it is more than 30% away from a, and the lower of the two is kept. One to three evaluations
     on most steps, where the grid takes every step size; small steps are reached where only they descend.
     """
     a, n = first, 0
+    floor = config.min_step if slope is not None else max(config.min_step, config.min_step_without_slope)
     for _ in range(config.backtracks + 1):
         e, t, cand = trial(a)
         n += 1
@@ -382,7 +395,7 @@ def adaptive_step(trial, energy: float, slope: float | None, first: float, confi
             a = float(np.clip(-slope / (2 * curvature), 0.1 * a, 0.5 * a))
         else:
             a /= 4
-        if a < config.min_step:
+        if a < floor:
             break
     return None, n
 

@@ -128,16 +128,22 @@ class EnergyProblem:
         self.timings = {"energy_s": 0.0, "pen_s": 0.0, "pen_wait_s": 0.0}
         self._Q0 = clip_matrix(self.rot0)
 
-    def evaluate(self, rotations: np.ndarray, need_gradient: bool = True) -> tuple[float, dict, np.ndarray | None]:
+    def evaluate(self, rotations: np.ndarray, need_gradient: bool = True,
+                 gradient_follows: bool = True) -> tuple[float, dict, np.ndarray | None]:
         """Total energy, terms, and gradient (T, J, 4) at rotations (T, J, 4) (sign-aligned to ``m0``).
 
         ``need_gradient=False`` (line-search candidates) skips every gradient and returns None for it.
+        ``gradient_follows=False`` with it says that no gradient will be asked at these rotations (a solve
+        whose directions need none, the last step's candidates): E_sem's encoder then runs without autograd
+        (``learned.casadi_embedding``). Values are the same either way.
         """
         t0 = time.perf_counter()
         args = (clip_matrix(rotations), self._R, self._Q0, self.kappa0, self.weights) + self._extra
         T, J = rotations.shape[:2]
         k = self.pen_stride
         pen = self.pen_term
+        if self.semantic is not None and hasattr(self.semantic, "keep_graphs"):
+            self.semantic.keep_graphs = need_gradient or gradient_follows
         if pen is not None:  # submitted first: a worker-served term evaluates while the CasADi Function runs
             pen_s0 = pen.seconds
             pen.submit(rotations[::k], self.initial.root_translation[::k], need_gradient)

@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from evaluation.compare_runtime import main
 from field_files import save_tiny_field
 from refm_opt.plugins import registry
@@ -30,14 +32,20 @@ def test_quick_comparison_prints_every_method_and_the_plot(tmp_path, capsys):
 def test_end_to_end_and_scaling_rows(tmp_path, capsys):
     field = save_tiny_field(tmp_path / "field", registry().versions.get("semantic_encoder"))
     main(["--quick", "--steps", "4", "--max-frames", "40", "--methods", "direct,learned", "--field", str(field),
-          "--end-to-end", "--batch-sizes", "1,3", "--batch-frames", "20", "--lengths", "30,90"])
+          "--end-to-end", "--batch-sizes", "1,3", "--batch-frames", "20", "--batch-processes", "2",
+          "--lengths", "30,90"])
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines() if line.startswith("{")]
     ends = [r for r in rows if "end_to_end_s" in r]
     assert [r["method"] for r in ends] == ["direct"] and ends[0]["end_to_end_s"] > 0  # learned: not the packaged field
     summary = {(r["summary"]["method"], r["summary"]["steps"]): r["summary"] for r in rows if "summary" in r}
     assert summary["direct", 4]["end_to_end_s"] == ends[0]["end_to_end_s"]
-    throughput = [(r["throughput"], r["batch"], r["clips"]) for r in rows if "throughput" in r]
-    assert throughput == [("direct", 1, 3), ("learned", 1, 3), ("learned", 3, 3)]
+    throughput = [(r["throughput"], r["batch"], r["processes"], r["clips"]) for r in rows if "throughput" in r]
+    assert throughput == [("direct", 1, 1, 3), ("learned", 1, 1, 3), ("learned", 3, 1, 3),
+                          ("direct", 1, 2, 3), ("learned", 3, 2, 3)]  # the clips dealt into 2 processes: 2 + 1
     assert all(r["clips_per_s"] > 0 and r["energy"] > 0 for r in rows if "throughput" in r)
+    energy = {(r["throughput"], r["batch"], r["processes"]): r["energy"] for r in rows if "throughput" in r}
+    # The same refinements in other processes, E_pen in process: the same final energies.
+    assert energy["direct", 1, 2] == pytest.approx(energy["direct", 1, 1], rel=1e-6)
+    assert energy["learned", 3, 2] == pytest.approx(energy["learned", 3, 1], rel=1e-6)
     lengths = [(r["length"], r["frames"]) for r in rows if "length" in r]
     assert lengths == [("direct", 30), ("learned", 30), ("direct", 90), ("learned", 90)]

@@ -68,8 +68,10 @@ def test_a_batched_refinement_gives_each_clip_its_own_refinement(initial, tmp_pa
 
     pair, motion = initial
     path = _field(tmp_path / "field", registry().versions.get("semantic_encoder"))
-    # The same energy as the single-clip refinement's one window (E_pen, E_sem, contact hold), the same solve.
-    options = RetargetOptions(refine="learned", config=replace(RetargetConfig(), refine=DirectConfig(jobs=1)))
+    # The same energy as the single-clip refinement's one window (E_pen, E_sem, contact hold), the same solve;
+    # steps down to 1e-4, where the tiny field's direction still descends, so that the clips take some.
+    solver = replace(DirectConfig().solver, min_step_without_slope=1e-4)
+    options = RetargetOptions(refine="learned", config=replace(RetargetConfig(), refine=DirectConfig(jobs=1, solver=solver)))
     noisy = quat.normalize(motion.rotations + 0.01 * np.random.default_rng(3).normal(size=motion.rotations.shape))
     other = Motion(noisy, motion.root_translation, motion.fps, motion.joint_translations)
     clips = [clip_piece(pair, motion, 0, 40), clip_piece(pair, other, 0, 40)]  # one length: no padding

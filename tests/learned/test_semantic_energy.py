@@ -69,6 +69,30 @@ def test_callback_value_and_gradient_match_torch(setup):
     assert cb.evaluations["graph_reused"] >= 1  # the reverse pass reused the forward graph
 
 
+def test_a_value_no_gradient_follows_builds_no_graph_and_is_the_same(setup):
+    """``keep_graphs`` False (set by ``EnergyProblem.evaluate``): the same E_sem, no autograd graph kept, and a
+    gradient asked for afterwards still builds its own."""
+    sem, sk, mapping, motion, target = setup
+    cb, f, value = _functions(sem, sk, mapping, motion)
+    moved = Motion(motion.rotations[::-1].copy(), motion.root_translation, motion.fps)  # inputs no graph holds
+    built = cb.evaluations["graph_built"]
+    cb.keep_graphs = False
+    try:
+        without = float(value(*_args(moved, target))[5])
+    finally:
+        cb.keep_graphs = True
+    assert cb.evaluations["graph_built"] == built
+    assert float(value(*_args(moved, target))[5]) == pytest.approx(without, abs=1e-6)
+    assert cb.evaluations["graph_built"] == built + 1
+    cb.keep_graphs = False
+    try:
+        out = f(*_args(moved, target))  # a reverse pass builds the graph it needs whatever the flag
+    finally:
+        cb.keep_graphs = True
+    np.testing.assert_allclose(np.array(out[5]), clip_matrix(_torch_e_sem(sem, sk, mapping, moved, target)[1]),
+                               atol=1e-5)
+
+
 def test_callback_gradient_matches_central_differences(setup):
     sem, sk, mapping, motion, target = setup
     _, f, value = _functions(sem, sk, mapping, motion)
@@ -100,3 +124,13 @@ def test_e_sem_in_the_solver_is_one_minus_sem_sim(setup):
     result = solve(problem)
     assert all(b <= a for a, b in zip(result.energy_history, result.energy_history[1:]))
     assert all("sem" in t for t in result.term_history) and result.energy_history[0] == pytest.approx(total, rel=1e-9)
+
+    class Backwards:  # a provider that needs no gradient: the solve keeps no E_sem graph
+        needs_gradient = False
+
+        def __call__(self, ctx):
+            return ctx.rotations[::-1] - ctx.rotations
+
+    built = cb.evaluations["graph_built"]
+    free = solve(problem, Backwards())
+    assert cb.evaluations["graph_built"] == built and free.timings_s["energy_evaluations"] >= 2

@@ -92,10 +92,12 @@ def test_a_provider_that_needs_no_gradient_makes_the_loop_evaluate_none(noisy):
     free = CountingProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
     res = solve(free, TowardsRest(), SolverConfig(steps=3))
     assert free.counts[True] == 0 and free.counts[False] == res.timings_s["energy_evaluations"] >= 4
+    assert free.follows == 0  # no evaluation keeps what a gradient would need (E_sem's autograd graph)
     assert res.energy_history[-1] <= res.energy_history[0]
     with_gradient = CountingProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
     solve(with_gradient, gradient_direction, SolverConfig(steps=3))
     assert with_gradient.counts[True] >= 1 and with_gradient.counts[False] >= 3
+    assert 1 <= with_gradient.follows < with_gradient.counts[False]  # the last step's candidates: none follows
 
 
 def test_penetration_term_drives_the_solver(demo_target):
@@ -135,7 +137,7 @@ def _valley(noisy, spread: float, seed: int, stiffness: np.ndarray | float = 1.0
     mask = problem.editable_mask[None, :, None]
     bottom = problem.project(problem.rot0 + spread * np.random.default_rng(seed).normal(size=problem.rot0.shape))
 
-    def valley(rot, need_gradient=True):
+    def valley(rot, need_gradient=True, gradient_follows=True):
         diff = np.where(mask, rot - bottom, 0.0)
         e = float(np.sum(stiffness * diff**2))
         return e, {"valley": e}, 2.0 * stiffness * diff if need_gradient else None
@@ -159,7 +161,8 @@ def test_adaptive_search_without_a_gradient_backtracks(noisy):
     """A provider with no gradient (no slope): shorter steps by quarters, the first descending one kept."""
     from refm_opt.solver import adaptive_step
 
-    config = SolverConfig(line_search="adaptive", initial_step=0.1, min_step=0.001, backtracks=4)
+    config = SolverConfig(line_search="adaptive", initial_step=0.1, min_step=0.001, backtracks=4,
+                          min_step_without_slope=0.001)
     tried = []
 
     def trial(a):
@@ -173,6 +176,27 @@ def test_adaptive_search_without_a_gradient_backtracks(noisy):
     tried.clear()
     assert adaptive_step(trial, 0.0, None, 0.1, SolverConfig(line_search="adaptive", backtracks=1))[0] is None
     assert tried == pytest.approx([0.1, 0.025])
+
+
+def test_adaptive_search_without_a_gradient_stops_at_its_own_floor():
+    """No slope: no blind quarter below ``min_step_without_slope``; with a slope ``min_step`` alone bounds it."""
+    from refm_opt.solver import adaptive_step
+
+    config = SolverConfig(line_search="adaptive", initial_step=0.1, min_step=1e-4, backtracks=6,
+                          min_step_without_slope=0.005)
+    tried = []
+
+    def trial(a):
+        tried.append(a)
+        return 1.0, {}, np.array([a])  # never below E(0) = 0
+
+    best, n = adaptive_step(trial, 0.0, None, 0.1, config)
+    assert best is None and tried == pytest.approx([0.1, 0.025, 0.00625]) and n == 3
+    tried.clear()
+    best, n = adaptive_step(trial, 0.0, -1.0, 0.1, config)  # with a slope: tenths, down to min_step
+    assert best is None and tried == pytest.approx([0.1, 0.01, 0.001, 1e-4]) and n == 4
+    with pytest.raises(InputError, match="min_step_without_slope"):
+        SolverConfig(min_step_without_slope=0.0)
 
 
 def test_solver_presets_and_their_checks():
@@ -214,7 +238,7 @@ def test_sem_guard_keeps_e_sem_at_most_the_initial(noisy):
     valley = problem.evaluate
     e0 = valley(problem.rot0, need_gradient=False)[0]
 
-    def with_sem(rot, need_gradient=True):
+    def with_sem(rot, need_gradient=True, gradient_follows=True):
         e, terms, grad = valley(rot, need_gradient)
         return e, {**terms, "sem": 0.01 + max(0.0, 0.5 * e0 - e)}, grad
 
