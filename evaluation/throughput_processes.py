@@ -1,13 +1,13 @@
-"""The batch throughput with the clips split over several processes (``compare_runtime --batch-jobs N``).
+"""The batch throughput with the clips split over several processes (``compare_runtime --batch-processes N``).
 
-One refinement keeps part of a 2-core machine idle (the direct solve's E_pen child waits on the CasADi
-energy, the learned solve runs on one thread), so a set of clips is refined fastest by one process per core.
-This is the throughput run of ``runtime_scaling`` in that form, for both methods alike: the clips are dealt
-into ``jobs`` equal shares, one spawned process per share, each pinned to one thread with E_pen in process
-(as ``refm batch --jobs N`` workers run). ``direct`` refines its share one clip after another; ``learned``
-through ``refine_learned_batch`` in groups of the batch size. Every process first builds (one untimed run
-per target of its share), then all start together at a barrier; clips per second is all the clips over the
-time from the first start to the last end.
+A set of clips is refined fastest by one process per core (on 2 cores, 74% more direct clips per second than
+one clip after another with the E_pen child; README, the learned field). This is the throughput run of
+``runtime_scaling`` in that form, for both methods alike: the clips are dealt into ``jobs`` equal shares, one
+spawned process per share, each pinned to one thread with E_pen in process (as ``refm batch --jobs N``
+workers run). ``direct`` refines its share one clip after another; ``learned`` through
+``refine_learned_batch`` in groups of the batch size. Every process first builds (one untimed run per target
+of its share), then all start together at a barrier; clips per second is all the clips over the time from the
+first start to the last end.
 """
 
 from __future__ import annotations
