@@ -7,8 +7,8 @@ does not batch; its E_pen worker on, as in the rest of the comparison); ``learne
 clips in groups of B through ``refine_learned_batch`` (one forward of the field per step for the whole
 group, then each clip's line search). Clips per second, and the mean final energy over the clips.
 ``--batch-processes N`` (N > 1) adds both methods with the clips dealt into N processes, one thread each
-(``throughput_processes``): one refinement leaves part of the machine idle, so that is the fastest direct
-reference for a set of clips, and the learned rows are compared with it too.
+(``throughput_processes``): for a set of clips that is the fastest direct reference (on 2 cores 74% more
+clips per second than one by one), and the learned rows are compared with it too.
 
 **Cost against clip length** (``--lengths 60,240,960,3840``): the pair whose IK retargeting at 60 fps is
 longest, its first N frames (the clip repeated where it is shorter, the repeat noted), direct and learned

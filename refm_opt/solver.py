@@ -59,8 +59,8 @@ class SolverConfig:
     max_step: float = 0.2  # adaptive: no step above this is tried
     backtracks: int = 6  # adaptive: at most this many shorter steps after a trial that does not descend
     # adaptive, for a provider that gives no gradient (no slope to model the energy along the step, e.g. the
-    # learned field): no step below this (or min_step) is tried. On 56 held-out clips the field's steps below
-    # it lowered the final energy by 0.08% and took 38% of its solve time (``evaluation.compare_runtime``).
+    # learned field): no step below this (or min_step) is tried. On the runtime comparison's 56 throughput clips
+    # the field's steps below it lowered the mean final energy by 0.08% and cost 38% of its solve time (README).
     min_step_without_slope: float = 5e-3
     memory: int = 0  # quasi-Newton: (step, gradient change) pairs kept; 0: the provider's direction alone
     # No candidate whose E_sem (1 - Sem_sim over the window) is above the initialisation's: Sem_sim never falls
@@ -162,7 +162,8 @@ class Descent:
         self.problem, self.provider, self.config = problem, provider, config
         self.with_gradient = bool(provider.needs_gradient)
         self.rot = problem.project(problem.rot0 if start is None else start)
-        self.energy, terms, self.grad = problem.evaluate(self.rot, self.with_gradient, self.with_gradient)
+        self.energy, terms, self.grad = problem.evaluate(self.rot, need_gradient=self.with_gradient,
+                                                         gradient_follows=self.with_gradient)
         self.energies, self.term_hist, self.accepted = [self.energy], [terms], []
         self.reason = "max_steps"
         self.n_evals = 1
@@ -368,10 +369,10 @@ def adaptive_step(trial, energy: float, slope: float | None, first: float, confi
     (the minimiser of the quadratic through E(0), slope and E(a), kept within [0.1 a, 0.5 a]; a / 4 without
     a slope) are tried, at most ``config.backtracks`` of them and none below ``config.min_step`` (without a
     slope, none below ``config.min_step_without_slope`` either: blind quarters that far down found almost
-    nothing and cost most of a learned solve's evaluations). After a
-    descending trial, one more candidate at the model's minimiser (within [a / 3, 2 a] and ``max_step``) is
-    tried when it is more than 30% away from a, and the lower of the two is kept. One to three evaluations
-    on most steps, where the grid takes every step size; small steps are reached where only they descend.
+    nothing and cost most of a learned solve's evaluations). After a descending trial, one more candidate at
+    the model's minimiser (within [a / 3, 2 a] and ``max_step``) is tried when it is more than 30% away from
+    a, and the lower of the two is kept. One to three evaluations on most steps, where the grid takes every
+    step size; small steps are reached where only they descend.
     """
     a, n = first, 0
     floor = config.min_step if slope is not None else max(config.min_step, config.min_step_without_slope)

@@ -69,7 +69,7 @@ def test_callback_value_and_gradient_match_torch(setup):
     assert cb.evaluations["graph_reused"] >= 1  # the reverse pass reused the forward graph
 
 
-def test_a_value_no_gradient_follows_builds_no_graph_and_is_the_same(setup):
+def test_a_value_with_no_gradient_to_follow_builds_no_graph_and_is_the_same(setup):
     """``keep_graphs`` False (set by ``EnergyProblem.evaluate``): the same E_sem, no autograd graph kept, and a
     gradient asked for afterwards still builds its own."""
     sem, sk, mapping, motion, target = setup
