@@ -13,7 +13,6 @@ first start to the last end.
 from __future__ import annotations
 
 import multiprocessing
-import os
 import time
 import traceback
 from dataclasses import replace
@@ -45,17 +44,12 @@ def _refine_share(method: str, clips: list, size: int, field_path, options) -> l
 
 def _share(method: str, clips: list, size: int, field_path, steps: int, barrier, results) -> None:
     """A worker process: build, wait at ``barrier``, refine ``clips``; put (start, end, final energies) or an error."""
+    from refm_opt.batch.worker import start_worker
     from refm_opt.processes import exit_with_parent
 
     exit_with_parent()
-    os.environ["OMP_NUM_THREADS"] = "1"  # before torch loads: one core per process
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(1)
+    start_worker(1)  # one thread, as ``refm batch`` workers: before torch loads
     try:
-        import torch
-
-        torch.set_num_threads(1)
         options = _options(steps)
         _refine_share(method, list({c[0].target.path: c for c in clips}.values()), size, field_path, options)
         barrier.wait()
