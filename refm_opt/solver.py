@@ -25,16 +25,23 @@ initialisation's counts as not descending, so Sem_sim never ends below
 the start's. A solve is a ``Descent`` advanced step by step: ``solve``
 drives one, ``solve_batch`` many in lockstep with one directions call per
 step for all of them (a learned field's batched forward).
+
+Solves run with the process's math libraries (BLAS, OpenMP) on one thread
+(``one_thread``): their small arrays gain nothing from a second thread,
+and on Linux the E_pen term evaluates in a child process on the other core
+(``energy.term_worker``), where two threads competed with it.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from refm_opt import quaternion as quat
 from refm_opt.errors import InputError
@@ -234,6 +241,16 @@ class Descent:
                            {"total": total, "energy_evaluations": self.n_evals, "line_search": self.line_search})
 
 
+def one_thread(fn):
+    """``fn`` run with this process's BLAS and OpenMP pools limited to one thread (module notes)."""
+    @functools.wraps(fn)
+    def limited(*args, **kwargs):
+        with threadpool_limits(1):
+            return fn(*args, **kwargs)
+    return limited
+
+
+@one_thread
 def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_direction,
           config: SolverConfig = SolverConfig(), start: np.ndarray | None = None) -> SolveResult:
     """Refine ``problem.initial`` by projected descent with line search (see module notes); from ``start``
@@ -244,6 +261,7 @@ def solve(problem: EnergyProblem, provider: DirectionProvider = gradient_directi
     return descent.result()
 
 
+@one_thread
 def solve_batch(problems: list[EnergyProblem], directions, config: SolverConfig = SolverConfig()) -> list[SolveResult]:
     """``solve`` of many problems in lockstep, their directions from one call per step:
     ``directions([(k, context), ...]) -> [(T_k, J_k, 4), ...]`` for the index in ``problems`` and the
@@ -404,6 +422,7 @@ def adaptive_step(trial, energy: float, slope: float | None, first: float, confi
 LONG_STEP_SIZES = (0.0, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001)
 
 
+@one_thread
 def solve_converged(problem: EnergyProblem, provider: DirectionProvider = gradient_direction,
                     max_steps: int = 100, lbfgs_iterations: int = 100) -> SolveResult:
     """The lowest energy we can reach, as the reference for how far the K-step solve gets.

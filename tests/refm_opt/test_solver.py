@@ -250,3 +250,23 @@ def test_sem_guard_keeps_e_sem_at_most_the_initial(noisy):
     assert guarded.steps_accepted >= 1 and guarded.energy_history[-1] < guarded.energy_history[0]
     assert all(t["sem"] <= 0.01 for t in guarded.term_history)
     assert guarded.energy_history[-1] > free.energy_history[-1]  # the guard costs energy here, as it should
+
+
+def test_a_solve_runs_the_math_libraries_on_one_thread_and_restores_them(noisy):
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    rig, motion = noisy
+    seen = []
+
+    class Recording:  # the gradient, noting the threads the math libraries have while the solve runs
+        needs_gradient = True
+
+        def __call__(self, ctx):
+            seen.append(max(pool["num_threads"] for pool in threadpool_info()))
+            return -ctx.gradient
+
+    problem = EnergyProblem(rig.skeleton, rig.mapping, motion, EnergyConfig(smo=1.0), units="raw")
+    with threadpool_limits(2):
+        solve(problem, Recording(), SolverConfig(steps=2))
+        after = max(pool["num_threads"] for pool in threadpool_info())
+    assert seen and max(seen) == 1 and after == 2
