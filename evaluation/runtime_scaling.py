@@ -7,8 +7,8 @@ does not batch; its E_pen worker on, as in the rest of the comparison); ``learne
 clips in groups of B through ``refine_learned_batch`` (one forward of the field per step for the whole
 group, then each clip's line search). Clips per second, and the mean final energy over the clips.
 ``--batch-processes N`` (N > 1) adds both methods with the clips dealt into N processes, one thread each
-(``throughput_processes``): for a set of clips that is the fastest direct reference (on 2 cores 74% more
-clips per second than one by one), and the learned rows are compared with it too.
+(``throughput_processes``): for a set of clips that is the fastest direct reference (measured in the README's
+learned-field section), and the learned rows are compared with it too.
 
 **Cost against clip length** (``--lengths 60,240,960,3840``): the pair whose IK retargeting at 60 fps is
 longest, its first N frames (the clip repeated where it is shorter, the repeat noted), direct and learned
@@ -27,13 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
-from refm_opt.config import RetargetConfig
 from refm_opt.io.loaders import load_clip
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.refine_direct import refine_direct
 from refm_opt.skeleton import Motion
 
 from evaluation.tables import markdown_table
+from evaluation.throughput_processes import refine_clips, split_row, throughput_options
 
 SCALING_FPS = 60.0
 
@@ -71,27 +71,18 @@ def _final_energy(report: dict) -> float:
 def throughput_rows(clips: list, sizes: list[int], field_path, steps: int = 4, processes: int = 1) -> list[dict]:
     """Clips per second and mean final energy of direct (one by one) and learned at each batch size, in this
     process; with ``processes`` > 1 also of both (learned at the largest size) in that many processes."""
-    from learned.field.refine import refine_learned_batch
-
-    options = RetargetOptions(init="ik", refine="learned", config=RetargetConfig().with_overrides(steps=steps))
-    for pair, initial in {c[0].target.path: c for c in clips}.values():  # one clip per target
-        refine_direct(pair, initial, options.config.refine)  # builds, untimed
-        refine_learned_batch([(pair, initial)], options, field_path)
-    t0 = time.perf_counter()
-    direct = [refine_direct(p, m, options.config.refine)[1] for p, m in clips]
-    seconds = time.perf_counter() - t0
-    rows = [{"throughput": "direct", "batch": 1, "processes": 1, "clips": len(clips), "seconds": seconds,
-             "clips_per_s": len(clips) / seconds, "energy": float(np.mean([_final_energy(r) for r in direct]))}]
-    for size in sizes:
+    options = throughput_options(steps)
+    builds = list({c[0].target.path: c for c in clips}.values())  # one clip per target
+    for method in ("direct", "learned"):
+        refine_clips(method, builds, 1, field_path, options)  # builds, untimed
+    rows = []
+    for method, size in [("direct", 1)] + [("learned", size) for size in sizes]:
         t0 = time.perf_counter()
-        reports = [r for a in range(0, len(clips), size)
-                   for _, r in refine_learned_batch(clips[a:a + size], options, field_path)]
+        reports = refine_clips(method, clips, size, field_path, options)
         seconds = time.perf_counter() - t0
-        rows.append({"throughput": "learned", "batch": size, "processes": 1, "clips": len(clips), "seconds": seconds,
+        rows.append({"throughput": method, "batch": size, "processes": 1, "clips": len(clips), "seconds": seconds,
                      "clips_per_s": len(clips) / seconds, "energy": float(np.mean([_final_energy(r) for r in reports]))})
     if processes > 1:
-        from evaluation.throughput_processes import split_row
-
         rows += [split_row(method, clips, max(sizes), field_path, processes, steps) for method in ("direct", "learned")]
     return rows
 
@@ -113,7 +104,7 @@ def length_rows(retargeted: list, lengths: list[int], field_path, steps: int = 4
     from learned.field.refine import refine_learned
 
     pair, motion = max(retargeted, key=lambda pm: pm[1].num_frames)
-    options = RetargetOptions(init="ik", refine="learned", config=RetargetConfig().with_overrides(steps=steps))
+    options = throughput_options(steps)
     rows = []
 
     def run(method: str, p, m) -> None:

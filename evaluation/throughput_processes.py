@@ -1,7 +1,8 @@
-"""The batch throughput with the clips split over several processes (``compare_runtime --batch-processes N``).
+"""The throughput run's refinements (``runtime_scaling``), in this process or with the clips split over several
+processes (``compare_runtime --batch-processes N``).
 
-A set of clips is refined fastest by one process per core (on 2 cores, 74% more direct clips per second than
-one clip after another with the E_pen child; README, the learned field). This is the throughput run of
+A set of clips is refined fastest by one process per core (measured in the README's learned-field section,
+against one clip after another with the E_pen child). This is the throughput run of
 ``runtime_scaling`` in that form, for both methods alike: the clips are dealt into ``jobs`` equal shares, one
 spawned process per share, each pinned to one thread with E_pen in process (as ``refm batch --jobs N``
 workers run). ``direct`` refines its share one clip after another; ``learned`` through
@@ -19,26 +20,27 @@ from dataclasses import replace
 
 import numpy as np
 
+from refm_opt.config import RetargetConfig
+from refm_opt.pipeline import RetargetOptions
+from refm_opt.refine_direct import refine_direct
+
 WAIT_S = 1800.0  # the most a share may take before the run is abandoned
 
 
-def _options(steps: int):
-    """Learned-refinement options at K = ``steps`` with E_pen in process."""
-    from refm_opt.config import RetargetConfig
-    from refm_opt.pipeline import RetargetOptions
-
+def throughput_options(steps: int, pen_worker: bool = True) -> RetargetOptions:
+    """The scaling runs' options: IK, learned refinement at K = ``steps``, E_pen in a child or in process."""
     config = RetargetConfig().with_overrides(steps=steps)
-    refine = replace(config.refine, pen=replace(config.refine.pen, worker=False))
-    return RetargetOptions(init="ik", refine="learned", config=replace(config, refine=refine))
+    if not pen_worker:
+        config = replace(config, refine=replace(config.refine, pen=replace(config.refine.pen, worker=False)))
+    return RetargetOptions(init="ik", refine="learned", config=config)
 
 
-def _refine_share(method: str, clips: list, size: int, field_path, options) -> list[dict]:
-    """The refinement reports of ``clips``: one by one (``direct``) or in groups of ``size`` (``learned``)."""
-    from learned.field.refine import refine_learned_batch
-    from refm_opt.refine_direct import refine_direct
-
+def refine_clips(method: str, clips: list, size: int, field_path, options: RetargetOptions) -> list[dict]:
+    """The refinement reports of ``clips``: ``direct`` one by one, ``learned`` in groups of ``size``."""
     if method == "direct":
         return [refine_direct(p, m, options.config.refine)[1] for p, m in clips]
+    from learned.field.refine import refine_learned_batch
+
     return [r for a in range(0, len(clips), size) for _, r in refine_learned_batch(clips[a:a + size], options, field_path)]
 
 
@@ -50,11 +52,11 @@ def _share(method: str, clips: list, size: int, field_path, steps: int, barrier,
     exit_with_parent()
     start_worker(1)  # one thread, as ``refm batch`` workers: before torch loads
     try:
-        options = _options(steps)
-        _refine_share(method, list({c[0].target.path: c for c in clips}.values()), size, field_path, options)
+        options = throughput_options(steps, pen_worker=False)
+        refine_clips(method, list({c[0].target.path: c for c in clips}.values()), size, field_path, options)
         barrier.wait()
         start = time.time()  # wall clock: comparable across the processes
-        reports = _refine_share(method, clips, size, field_path, options)
+        reports = refine_clips(method, clips, size, field_path, options)
         results.put(("ok", start, time.time(), [float(r["energy"]["history"][-1]) for r in reports]))
     except BaseException:  # the parent reports it; a process that fails at the barrier frees the others
         barrier.abort()

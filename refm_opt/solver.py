@@ -27,9 +27,9 @@ drives one, ``solve_batch`` many in lockstep with one directions call per
 step for all of them (a learned field's batched forward).
 
 Solves run with the process's math libraries (BLAS, OpenMP) on one thread
-(``one_thread``): their small arrays gain nothing from a second thread,
-and on Linux the E_pen term evaluates in a child process on the other core
-(``energy.term_worker``), where two threads competed with it.
+(``one_thread``): on 2 cores a direct refinement was slower with two, both
+with E_pen in its child process (``energy.term_worker``, on one thread
+already) and with E_pen in process (README, energy and direct refinement).
 """
 
 from __future__ import annotations

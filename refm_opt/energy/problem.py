@@ -82,7 +82,8 @@ class EnergyProblem:
         child process while the CasADi Function runs; see ``energy.pen_terms.pen_term_for``; optional).
     pen_stride : E_pen is the mean over every ``pen_stride``-th frame (from frame 0); its gradient is zero elsewhere.
     semantic : optional embedding Function ``(Q, R) -> (D, W)`` of the target rig (E_sem, see ``energy.functions``),
-        with ``sem_target`` (D, W) the source's window embeddings.
+        with ``sem_target`` (D, W) the source's window embeddings. A Function with a ``keep_graphs`` attribute
+        (``learned.casadi_embedding.EmbeddingCallback``) is told by ``evaluate`` whether a gradient may follow.
     units : how the weights apply (module notes): ``"natural"`` (the report's weights as they are) or
         ``"raw"`` (each weight multiplies its term's formula).
     freedom : optional (T, J) in [0, 1]: how much of each step the solvers take at each frame and joint
