@@ -16,10 +16,11 @@ builds), with the same settings (E_pen worker, windows, solve rate, threads):
 
 Per run: the solve time (s, builds excluded), the final energy (summed over windows), its terms, limb Pen,
 strict Pen, Curv, Sem_sim, foot skate and the target's vertex count. ``--end-to-end``: per pair and method
-that the CLI runs (``direct``, and the learned ones with the packaged field), the wall time of ``refm
-retarget --init ik --refine METHOD --steps 4`` in a fresh process (start-up, loading, IK and builds
-included). ``runtime_scaling`` adds the batch throughput (``--batch-sizes``; ``--batch-processes`` with the
-clips dealt into processes) and the cost against clip length (``--lengths``).
+(not ``converged``), the wall time of ``refm retarget --init ik --refine METHOD --steps 4`` in a fresh
+process (start-up, loading, IK and builds included; ``--field`` for a field other than the packaged one,
+``learned(flow)`` as ``--refine learned --field`` the flow field). ``runtime_scaling`` adds the batch
+throughput (``--batch-sizes``; ``--batch-processes`` with the clips dealt into processes) and the cost
+against clip length (``--lengths``).
 
 Prints a JSON line per run, then a table of medians over pairs per method and K, and writes an
 energy-versus-time plot (``--plot``, PNG: median final energy against median solve time per method, one
@@ -85,7 +86,11 @@ def final_energy(report: dict) -> tuple[float, dict]:
 
 
 LEARNED = ("learned", "learned+direct", "learned(flow)")
-CLI_METHODS = ("direct", "learned", "learned+direct")  # with the packaged field
+def cli_refinement(method: str, args) -> list[str]:
+    """The ``refm retarget`` options that run ``method`` (with ``args``' fields)."""
+    field = args.flow_field if method == "learned(flow)" else args.field if method in LEARNED else None
+    refine = "learned" if method == "learned(flow)" else method
+    return ["--refine", refine] + ([] if field is None else ["--field", str(field)])
 
 
 def run_method(method: str, steps: int, pair, initial, args) -> tuple[float, object, dict]:
@@ -110,11 +115,12 @@ def converged_solve(steps: int):
     return lambda problem, provider, _: solve_converged(problem, provider, steps, steps)
 
 
-def end_to_end_seconds(clip_path: Path, target_path, frames: int, method: str, folder: Path) -> float:
-    """Wall time of ``refm retarget --init ik --refine method --steps 4`` on the pair in a fresh process."""
+def end_to_end_seconds(clip_path: Path, target_path, frames: int, refinement: list[str], folder: Path) -> float:
+    """Wall time of ``refm retarget --init ik REFINEMENT --steps 4`` on the pair in a fresh process
+    (``refinement``: ``cli_refinement``'s options)."""
     out = folder / "e2e.bvh"
     command = [sys.executable, "-m", "refm_opt.cli", "retarget", str(clip_path), "--target", str(target_path), "-o",
-               str(out), "--init", "ik", "--refine", method, "--steps", "4", "--frames", f"0:{frames}"]
+               str(out), "--init", "ik", *refinement, "--steps", "4", "--frames", f"0:{frames}"]
     t0 = time.perf_counter()
     done = subprocess.run(command, capture_output=True, text=True)
     seconds = time.perf_counter() - t0
@@ -153,10 +159,10 @@ def measure_pair(clip_path: Path, target, args) -> list[dict]:
         rows.append(row("converged", 0, *run_method("converged", 0, pair, initial, args)))
     if args.end_to_end:
         with tempfile.TemporaryDirectory() as folder:
-            for method in (m for m in methods if m in CLI_METHODS and (m == "direct" or args.field is None)):
+            for method in methods:
                 rows.append({"clip": clip_path.name, "target": rows[0]["target"], "method": method, "steps": 4,
                              "end_to_end_s": end_to_end_seconds(clip_path, target.path, len(initial.rotations),
-                                                                method, Path(folder))})
+                                                                cli_refinement(method, args), Path(folder))})
     return rows
 
 

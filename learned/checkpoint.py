@@ -23,7 +23,8 @@ from learned.encoder import EncoderConfig, SemanticEncoderNet
 from learned.features import ENCODER_INPUTS
 
 
-def _paths(path: str | Path) -> tuple[Path, Path]:
+def checkpoint_files(path: str | Path) -> tuple[Path, Path]:
+    """(weights, JSON) files of a checkpoint path given with or without either suffix."""
     p = Path(path)
     if p.suffix in (".safetensors", ".json"):
         p = p.with_suffix("")
@@ -32,7 +33,7 @@ def _paths(path: str | Path) -> tuple[Path, Path]:
 
 def save_model(path: str | Path, model: torch.nn.Module, meta: dict, key: str) -> Path:
     """Write a model's weights and JSON (``meta`` plus its config under ``key``), each atomically; the weights path."""
-    weights, info = _paths(path)
+    weights, info = checkpoint_files(path)
     weights.parent.mkdir(parents=True, exist_ok=True)
     tmp = weights.with_name(weights.name + ".tmp")
     save_file({k: v.detach().contiguous() for k, v in model.state_dict().items()}, str(tmp))
@@ -43,7 +44,7 @@ def save_model(path: str | Path, model: torch.nn.Module, meta: dict, key: str) -
 
 def _read_meta(path: str | Path, key: str) -> dict:
     """A ``key`` checkpoint's JSON (a clear error naming the file when it is missing or not a JSON object)."""
-    info = _paths(path)[1]
+    info = checkpoint_files(path)[1]
     if not info.is_file():
         raise InputError(f"{key} checkpoint file missing", info)
     try:
@@ -58,7 +59,7 @@ def _read_meta(path: str | Path, key: str) -> dict:
 def load_model(path: str | Path, key: str, config_type, model_type) -> tuple[torch.nn.Module, dict]:
     """The frozen (eval mode, no grad) model and its JSON from ``path`` (with or without suffix): the config
     ``config_type(**json[key])`` and the weights of ``model_type(config)``."""
-    weights, info = _paths(path)
+    weights, info = checkpoint_files(path)
     if not weights.is_file():
         raise InputError(f"{key} checkpoint file missing", weights)
     meta = _read_meta(path, key)
@@ -91,13 +92,13 @@ def load_encoder(path: str | Path) -> tuple[SemanticEncoderNet, dict]:
     inputs = _read_meta(path, "encoder").get("inputs")
     if inputs != ENCODER_INPUTS:
         raise InputError(f"encoder reads inputs {inputs!r}, this code gives {ENCODER_INPUTS!r}: retrain it "
-                         "(refm train-encoder)", _paths(path)[1])
+                         "(refm train-encoder)", checkpoint_files(path)[1])
     return load_model(path, "encoder", EncoderConfig, SemanticEncoderNet)
 
 
 def install_checkpoint(source: str | Path, dest: str | Path) -> None:
     """Copy the checkpoint ``source`` (weights and JSON, path without suffix) over ``dest`` (the packaged one)."""
-    for src, dst in zip(_paths(source), _paths(dest)):
+    for src, dst in zip(checkpoint_files(source), checkpoint_files(dest)):
         shutil.copyfile(src, dst)
     print(f"installed as {dest}")
 

@@ -96,14 +96,14 @@ def refine_learned(pair, initial, options):
     """``--refine learned`` (``learned.field.refine``; imported when used)."""
     from learned.field.refine import refine_learned as refine
 
-    return refine(pair, initial, options)
+    return refine(pair, initial, options, options.field)
 
 
 def refine_learned_direct(pair, initial, options):
     """``--refine learned+direct``: the field's steps, then direct ones (``learned.field.refine``)."""
     from learned.field.refine import refine_learned as refine
 
-    return refine(pair, initial, options, with_direct=True)
+    return refine(pair, initial, options, options.field, with_direct=True)
 
 
 def default_semantic_model():

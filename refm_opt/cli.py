@@ -64,6 +64,9 @@ def _add_retarget_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--contact-hold", choices=("on", "off"),
                    help="--refine direct: hold each leg while the source's foot is on the floor, so the refinement "
                         "leaves the feet where the initialisation put them (default on; overrides --config)")
+    p.add_argument("--field", metavar="PATH",
+                   help="--refine learned or learned+direct: a refinement field trained by `refm train-field -o DIR` "
+                        "(DIR/field, with or without .safetensors) instead of the packaged one")
     p.add_argument("--config", metavar="FILE",
                    help="TOML settings ([init.ik], [refine], [refine.solver], [refine.energy], [refine.pen]; an "
                         "[energy] table of weights as before); see refm_opt/config.py")
@@ -82,13 +85,15 @@ def _options(args: argparse.Namespace):
     from refm_opt.pipeline import RetargetOptions
 
     config = RetargetConfig() if args.config is None else read_retarget_config(args.config)
-
+    if args.field is not None and args.refine in ("none", "direct"):
+        raise InputError(f"--field is the learned refinement's field: it needs --refine learned or learned+direct, "
+                         f"got --refine {args.refine}", args.field)
     return RetargetOptions(
         init=args.init, refine=args.refine, fps=None if args.fps is None else check_fps(args.fps, where="--fps"),
         frames=args.frames, source_map=args.source_map,
         target_map=args.target_map, source_units=args.source_units, target_units=args.target_units,
         source_base=args.source_base, target_base=args.target_base, align=args.align, animation=args.animation,
-        source_bvh_positions=args.bvh_positions, target_bvh_positions=args.target_bvh_positions,
+        source_bvh_positions=args.bvh_positions, target_bvh_positions=args.target_bvh_positions, field=args.field,
         config=config.with_overrides(args.steps, args.mask, args.solver,
                                      None if args.contact_hold is None else args.contact_hold == "on"),
     )

@@ -69,12 +69,17 @@ def then_direct(config: DirectConfig):
     return solve_both
 
 
-def _installed_field(pair, config: DirectConfig, field_path: Path | None):
-    """(field, its JSON, path) of ``field_path`` (default the packaged one), checked against ``config``."""
+def _installed_field(pair, config: DirectConfig, field_path: str | Path | None):
+    """(field, its JSON, path) of ``field_path`` (with or without suffix; default the packaged one), checked
+    against ``config``."""
+    from learned.checkpoint import checkpoint_files
     from learned.shipped import shipped_field_path
 
-    path = Path(field_path) if field_path is not None else shipped_field_path()
-    if not path.with_name(path.name + ".safetensors").is_file():
+    weights, _ = checkpoint_files(shipped_field_path() if field_path is None else field_path)
+    path = weights.with_suffix("")
+    if not weights.is_file():
+        if field_path is not None:
+            raise InputError("no refinement field here: give refm train-field's DIR/field", weights)
         raise InputError("no trained refinement field is installed: train one with refm train-field --install, "
                          "or use --refine direct", path)
     if pair.target.character is None:
@@ -84,7 +89,7 @@ def _installed_field(pair, config: DirectConfig, field_path: Path | None):
     return field, meta, path
 
 
-def refine_learned_batch(clips: list, options, field_path: Path | None = None) -> list[tuple]:
+def refine_learned_batch(clips: list, options, field_path: str | Path | None = None) -> list[tuple]:
     """(motion, report) of each (pair, initial motion) of ``clips``, refined together (module notes).
 
     Raises
@@ -119,7 +124,7 @@ def refine_learned_batch(clips: list, options, field_path: Path | None = None) -
                                    "stop_reason": r.stop_reason}}) for r in results]
 
 
-def refine_learned(pair, initial, options, field_path: Path | None = None, with_direct: bool = False):
+def refine_learned(pair, initial, options, field_path: str | Path | None = None, with_direct: bool = False):
     """``REFINERS``-style refinement (pair, initial target motion, options) -> (motion, report); with
     ``with_direct`` the field's steps are followed by direct ones (module notes)."""
     from learned.field.inputs import target_descriptor

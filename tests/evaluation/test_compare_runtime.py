@@ -36,9 +36,10 @@ def test_end_to_end_and_scaling_rows(tmp_path, capsys):
           "--lengths", "30,90"])
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines() if line.startswith("{")]
     ends = [r for r in rows if "end_to_end_s" in r]
-    assert [r["method"] for r in ends] == ["direct"] and ends[0]["end_to_end_s"] > 0  # learned: not the packaged field
+    # learned through the CLI with --field (the tiny field), as in the warm process
+    assert [r["method"] for r in ends] == ["direct", "learned"] and all(r["end_to_end_s"] > 0 for r in ends)
     summary = {(r["summary"]["method"], r["summary"]["steps"]): r["summary"] for r in rows if "summary" in r}
-    assert summary["direct", 4]["end_to_end_s"] == ends[0]["end_to_end_s"]
+    assert [summary[m, 4]["end_to_end_s"] for m in ("direct", "learned")] == [r["end_to_end_s"] for r in ends]
     throughput = [(r["throughput"], r["batch"], r["processes"], r["clips"]) for r in rows if "throughput" in r]
     assert throughput == [("direct", 1, 1, 3), ("learned", 1, 1, 3), ("learned", 3, 1, 3),
                           ("direct", 1, 2, 3), ("learned", 3, 2, 3)]  # the clips dealt into 2 processes: 2 + 1

@@ -1,6 +1,7 @@
 """--refine learned: the direct refinement's loop with a field as the provider, and the checks that refuse
 a field trained for another encoder, energy revision or energy weights, or none installed."""
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -43,8 +44,31 @@ def test_a_field_for_another_encoder_or_energy_is_refused(initial, tmp_path, mon
     with pytest.raises(InputError, match="imitates energy revision 1"):
         refine_learned(pair, motion, options,
                        _field(tmp_path / "c", registry().versions.get("semantic_encoder"), revision=1))
-    with pytest.raises(InputError, match="no trained refinement field is installed"):
+    with pytest.raises(InputError, match="no refinement field here"):
         refine_learned(pair, motion, options, tmp_path / "none")
+    monkeypatch.setattr("learned.shipped.shipped_field_path", lambda: tmp_path / "none")
+    with pytest.raises(InputError, match="no trained refinement field is installed"):
+        refine_learned(pair, motion, options)
+
+
+def test_the_cli_refines_with_the_field_it_is_given(tmp_path, demo_paths, capsys):
+    """``refm retarget --field``: that field, named with or without its suffix; a clear refusal without a learned
+    refinement or without the field's files, and no output written then."""
+    from refm_opt.cli import EXIT_BAD_INPUT, main
+
+    clip, character = (str(p) for p in demo_paths)
+    field = _field(tmp_path / "mine" / "field", registry().versions.get("semantic_encoder"))
+    for given in (field, field.with_name("field.safetensors")):
+        report = tmp_path / "report.json"
+        assert main(["retarget", clip, "--target", character, "-o", str(tmp_path / "out.bvh"), "--frames", "0:30",
+                     "--refine", "learned", "--field", str(given), "--report", str(report)]) == 0
+        assert json.loads(report.read_text())["energy"]["field"]["path"] == str(field)
+    for refine, given, message in (("direct", field, "--field is the learned refinement's field"),
+                                   ("learned", tmp_path / "missing", "no refinement field here")):
+        out = tmp_path / f"{refine}.bvh"
+        assert main(["retarget", clip, "--target", character, "-o", str(out), "--refine", refine,
+                     "--field", str(given)]) == EXIT_BAD_INPUT
+        assert message in capsys.readouterr().err and not out.exists()
 
 
 def test_learned_then_direct_steps_end_no_higher_than_the_learned_ones(initial, tmp_path):
