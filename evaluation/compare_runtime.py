@@ -20,7 +20,7 @@ strict Pen, Curv, Sem_sim, foot skate and the target's vertex count. ``--end-to-
 process (start-up, loading, IK and builds included; ``--field`` for a field other than the packaged one,
 ``learned(flow)`` as ``--refine learned --field`` the flow field). ``runtime_scaling`` adds the batch
 throughput (``--batch-sizes``; ``--batch-processes`` with the clips dealt into processes) and the cost
-against clip length (``--lengths``).
+against clip length (``--lengths``) and vertex count (``--vertex-levels``).
 
 Prints a JSON line per run, then a table of medians over pairs per method and K, and writes an
 energy-versus-time plot (``--plot``, PNG: median final energy against median solve time per method, one
@@ -29,7 +29,7 @@ point per K). Usage::
     python -m evaluation.compare_runtime [--data DIR] [--pairs 6] [--max-frames 480] [--steps 1,2,4,8]
         [--methods direct,learned,learned+direct,converged] [--field PATH] [--flow-field PATH]
         [--converged 40] [--end-to-end] [--batch-sizes 1,8,64] [--batch-processes 2] [--lengths 60,240,960,3840]
-        [--plot energy_time.png] [--quick]
+        [--vertex-levels 0,1,2] [--plot energy_time.png] [--quick]
 """
 
 from __future__ import annotations
@@ -226,6 +226,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--batch-processes", type=int, default=1,
                     help="N > 1: also both methods with the throughput clips dealt into N processes")
     ap.add_argument("--lengths", default="", help="clip lengths (frames at 60 fps) for the cost-length run")
+    ap.add_argument("--vertex-levels", default="",
+                    help="subdivisions of the first pair's mesh for the cost-vertex-count run (e.g. 0,1,2)")
     ap.add_argument("--plot", help="energy-versus-time PNG")
     ap.add_argument("--quick", action="store_true", help="the embedded demo clip and character")
     args = ap.parse_args(argv)
@@ -250,7 +252,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.plot:
         plot(summary, Path(args.plot))
         print(f"wrote {args.plot}")
-    if args.batch_sizes or args.lengths:
+    if args.batch_sizes or args.lengths or args.vertex_levels:
         from evaluation.runtime_scaling import run_scaling
 
         run_scaling(pairs, args)

@@ -12,8 +12,13 @@ learned-field section), and the learned rows are compared with it too.
 
 **Cost against clip length** (``--lengths 60,240,960,3840``): the pair whose IK retargeting at 60 fps is
 longest, its first N frames (the clip repeated where it is shorter, the repeat noted), direct and learned
-at K = 4: solve seconds and seconds per 120 frames. The target's vertex count is in every row of the main
-comparison, so its table by target gives the cost against vertex count.
+at K = 4: solve seconds and seconds per 120 frames.
+
+**Cost against vertex count** (``--vertex-levels 0,1,2``): the first pair's first ``--batch-frames`` frames
+at 60 fps on its target with the mesh subdivided 0, 1, 2... times (``subdivided``: each level about 4x the
+vertices, the same surface and skinning), direct and learned at K = 4: the first run's seconds (the E_pen
+term, its worker and the field's shape descriptor built for that mesh) and the solve seconds. The target's
+vertex count is also in every row of the main comparison.
 
 Builds (Functions, E_pen terms, the field) are made by an untimed run first. JSON lines, then a table.
 """
@@ -30,7 +35,7 @@ import numpy as np
 from refm_opt.io.loaders import load_clip
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.refine_direct import refine_direct
-from refm_opt.skeleton import Motion
+from refm_opt.skeleton import Character, Motion
 
 from evaluation.tables import markdown_table
 from evaluation.throughput_processes import refine_clips, split_row, throughput_options
@@ -126,8 +131,51 @@ def length_rows(retargeted: list, lengths: list[int], field_path, steps: int = 4
     return rows
 
 
+def subdivided(character: Character, times: int) -> Character:
+    """``character`` with its mesh subdivided ``times`` times (each triangle into four, by edge midpoints): the
+    same surface, each new vertex skinned by the mean of its edge's two vertices' weights, kept to the
+    original's influences per vertex (the largest, renormalised)."""
+    import trimesh
+
+    vertices, faces = character.vertices, character.faces
+    K = character.skin_joints.shape[1]
+    dense = np.zeros((len(vertices), character.skeleton.num_joints))
+    np.add.at(dense, (np.arange(len(vertices))[:, None], character.skin_joints), character.skin_weights)
+    for _ in range(times):
+        vertices, faces, attributes = trimesh.remesh.subdivide(vertices, faces, vertex_attributes={"w": dense})
+        dense = attributes["w"]
+    joints = np.argsort(-dense, axis=1)[:, :K]
+    weights = np.take_along_axis(dense, joints, axis=1)
+    return replace(character, vertices=vertices, faces=faces, skin_joints=joints,
+                   skin_weights=weights / weights.sum(axis=1, keepdims=True))
+
+
+def vertex_rows(retargeted: list, levels: list[int], frames: int, field_path, steps: int = 4) -> list[dict]:
+    """First-run and solve seconds of direct and learned on the first pair's first ``frames`` frames, its target
+    subdivided as many times as each of ``levels`` says (module notes)."""
+    from learned.field.refine import refine_learned
+
+    pair, motion = clip_piece(*retargeted[0], 0, frames)
+    options = throughput_options(steps)
+    rows = []
+    for level in levels:
+        character = subdivided(pair.target.character, level)
+        p = replace(pair, target=replace(pair.target, character=character))
+        for method in ("direct", "learned"):
+            seconds = []
+            for _ in range(2):  # the first builds the E_pen term and the field's descriptor for this mesh
+                t0 = time.perf_counter()
+                report = refine_direct(p, motion, options.config.refine)[1] if method == "direct" \
+                    else refine_learned(p, motion, options, field_path)[1]
+                seconds.append(time.perf_counter() - t0)
+            rows.append({"vertex_run": method, "subdivisions": level, "vertices": len(character.vertices),
+                         "first_s": seconds[0], "solve_s": seconds[1], "energy": _final_energy(report)})
+    return rows
+
+
 def run_scaling(pairs: list, args) -> None:
-    """The scaling runs ``args`` asks for (``--batch-sizes``, ``--lengths``), printed (module notes)."""
+    """The scaling runs ``args`` asks for (``--batch-sizes``, ``--lengths``, ``--vertex-levels``), printed (module
+    notes)."""
     field = None if args.field is None else Path(args.field)
     retargeted = _retargeted(pairs)
     if args.batch_sizes:
@@ -142,3 +190,8 @@ def run_scaling(pairs: list, args) -> None:
         for row in rows:
             print(json.dumps(row), flush=True)
         print(markdown_table(rows, ("length", "frames", "repeated", "seconds", "s_per_120_frames")))
+    if args.vertex_levels:
+        rows = vertex_rows(retargeted, [int(n) for n in args.vertex_levels.split(",")], args.batch_frames, field)
+        for row in rows:
+            print(json.dumps(row), flush=True)
+        print(markdown_table(rows, ("vertex_run", "subdivisions", "vertices", "first_s", "solve_s", "energy")))

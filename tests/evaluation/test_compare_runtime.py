@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from evaluation.compare_runtime import main
@@ -33,7 +34,7 @@ def test_end_to_end_and_scaling_rows(tmp_path, capsys):
     field = save_tiny_field(tmp_path / "field", registry().versions.get("semantic_encoder"))
     main(["--quick", "--steps", "4", "--max-frames", "40", "--methods", "direct,learned", "--field", str(field),
           "--end-to-end", "--batch-sizes", "1,3", "--batch-frames", "20", "--batch-processes", "2",
-          "--lengths", "30,90"])
+          "--lengths", "30,90", "--vertex-levels", "0,1"])
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines() if line.startswith("{")]
     ends = [r for r in rows if "end_to_end_s" in r]
     # learned through the CLI with --field (the tiny field), as in the warm process
@@ -50,3 +51,24 @@ def test_end_to_end_and_scaling_rows(tmp_path, capsys):
     assert energy["learned", 3, 2] == pytest.approx(energy["learned", 3, 1], rel=1e-6)
     lengths = [(r["length"], r["frames"]) for r in rows if "length" in r]
     assert lengths == [("direct", 30), ("learned", 30), ("direct", 90), ("learned", 90)]
+    vertices = [(r["vertex_run"], r["subdivisions"], r["vertices"]) for r in rows if "vertex_run" in r]
+    assert [v[:2] for v in vertices] == [("direct", 0), ("learned", 0), ("direct", 1), ("learned", 1)]
+    assert vertices[2][2] > 3 * vertices[0][2]  # each triangle into four
+    assert all(r["first_s"] > 0 and r["solve_s"] > 0 and r["energy"] > 0 for r in rows if "vertex_run" in r)
+
+
+def test_a_subdivided_character_keeps_its_surface_and_skinning(demo_target):
+    from evaluation.runtime_scaling import subdivided
+    from refm_opt.skinning import dense_weight_rows
+
+    character = demo_target.character
+    finer = subdivided(character, 1)
+    V = len(character.vertices)
+    assert len(finer.faces) == 4 * len(character.faces)
+    np.testing.assert_array_equal(finer.vertices[:V], character.vertices)  # the originals first, then midpoints
+    np.testing.assert_allclose(finer.skin_weights.sum(axis=1), 1.0)
+    ids = np.arange(0, V, 97)
+    np.testing.assert_allclose(dense_weight_rows(finer, ids), dense_weight_rows(character, ids), atol=1e-12)
+    a, b = character.faces[0, :2]  # the midpoint of the first face's first edge lies between its vertices
+    mid = np.flatnonzero(np.all(np.isclose(finer.vertices, (character.vertices[a] + character.vertices[b]) / 2), axis=1))
+    assert mid.size >= 1 and mid[0] >= V
