@@ -104,27 +104,27 @@ def _repeated(pair, motion: Motion, frames: int) -> tuple:
     return replace(pair, source=replace(pair.source, motion=tile(pair.source.motion))), tile(motion)
 
 
-def length_rows(retargeted: list, lengths: list[int], field_path, steps: int = 4) -> list[dict]:
-    """Solve seconds of direct and learned on the longest retargeting's first N frames, for each N."""
+def _refined(method: str, pair, motion: Motion, options, field_path) -> dict:
+    """The report of one clip's ``direct`` or ``learned`` refinement (``options``: ``throughput_options``)."""
+    if method == "direct":
+        return refine_direct(pair, motion, options.config.refine)[1]
     from learned.field.refine import refine_learned
 
+    return refine_learned(pair, motion, options, field_path)[1]
+
+
+def length_rows(retargeted: list, lengths: list[int], field_path, steps: int = 4) -> list[dict]:
+    """Solve seconds of direct and learned on the longest retargeting's first N frames, for each N."""
     pair, motion = max(retargeted, key=lambda pm: pm[1].num_frames)
     options = throughput_options(steps)
     rows = []
-
-    def run(method: str, p, m) -> None:
-        if method == "direct":
-            refine_direct(p, m, options.config.refine)
-        else:
-            refine_learned(p, m, options, field_path)
-
     for n in lengths:
         p, m = _repeated(pair, motion, n)
         for method in ("direct", "learned"):
             if n == lengths[0]:
-                run(method, p, m)  # builds, untimed
+                _refined(method, p, m, options, field_path)  # builds, untimed
             t0 = time.perf_counter()
-            run(method, p, m)
+            _refined(method, p, m, options, field_path)
             seconds = time.perf_counter() - t0
             rows.append({"length": method, "frames": n, "repeated": n > motion.num_frames, "seconds": seconds,
                          "s_per_120_frames": seconds * 120 / n})
@@ -153,8 +153,6 @@ def subdivided(character: Character, times: int) -> Character:
 def vertex_rows(retargeted: list, levels: list[int], frames: int, field_path, steps: int = 4) -> list[dict]:
     """First-run and solve seconds of direct and learned on the first pair's first ``frames`` frames, its target
     subdivided as many times as each of ``levels`` says (module notes)."""
-    from learned.field.refine import refine_learned
-
     pair, motion = clip_piece(*retargeted[0], 0, frames)
     options = throughput_options(steps)
     rows = []
@@ -165,8 +163,7 @@ def vertex_rows(retargeted: list, levels: list[int], frames: int, field_path, st
             seconds = []
             for _ in range(2):  # the first builds the E_pen term and the field's descriptor for this mesh
                 t0 = time.perf_counter()
-                report = refine_direct(p, motion, options.config.refine)[1] if method == "direct" \
-                    else refine_learned(p, motion, options, field_path)[1]
+                report = _refined(method, p, motion, options, field_path)
                 seconds.append(time.perf_counter() - t0)
             rows.append({"vertex_run": method, "subdivisions": level, "vertices": len(character.vertices),
                          "first_s": seconds[0], "solve_s": seconds[1], "energy": _final_energy(report)})
