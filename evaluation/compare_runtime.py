@@ -86,6 +86,8 @@ def final_energy(report: dict) -> tuple[float, dict]:
 
 
 LEARNED = ("learned", "learned+direct", "learned(flow)")
+
+
 def cli_refinement(method: str, args) -> list[str]:
     """The ``refm retarget`` options that run ``method`` (with ``args``' fields)."""
     field = args.flow_field if method == "learned(flow)" else args.field if method in LEARNED else None

@@ -2,10 +2,10 @@
 
 The same windows, solve rate, mask, contact hold, step set, K and accept/reject on the energy value as
 ``--refine direct`` (``refine_direct.refine_direct`` with ``provider_for``); the field replaces the
-gradient, so no gradient is evaluated anywhere. The packaged field (``learned.shipped.shipped_field_path``)
-is used only when what it was trained to imitate matches this run: the semantic encoder's digest and the
-energy revision and weights in its samples' manifest must be today's (``check_field``); otherwise the refinement is
-refused with the reason.
+gradient, so no gradient is evaluated anywhere. The packaged field (``learned.shipped.shipped_field_path``),
+or the one ``refm retarget --field`` names, is used only when what it was trained to imitate matches this
+run: the semantic encoder's digest and the energy revision and weights in its samples' manifest must be
+today's (``check_field``); otherwise the refinement is refused with the reason.
 
 ``--refine learned+direct``: in each window the field's K steps, then K direct steps (the smoothed
 gradient) from where they stopped, on the same energy (``then_direct``).
