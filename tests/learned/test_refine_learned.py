@@ -1,5 +1,6 @@
-"""--refine learned: the direct refinement's loop with a field as the provider, and the checks that refuse
-a field trained for another encoder, energy revision or energy weights, or none installed."""
+"""--refine learned: the direct refinement's loop with a field as the provider, the checks that refuse
+a field trained for another encoder, energy revision or energy weights, or none installed, and the CLI's
+--field."""
 
 import json
 from dataclasses import replace
