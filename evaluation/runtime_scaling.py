@@ -16,9 +16,10 @@ at K = 4: solve seconds and seconds per 120 frames.
 
 **Cost against vertex count** (``--vertex-levels 0,1,2``): the first pair's first ``--batch-frames`` frames
 at 60 fps on its target with the mesh subdivided 0, 1, 2... times (``subdivided``: each level about 4x the
-vertices, the same surface and skinning), direct and learned at K = 4: the first run's seconds (the E_pen
-term, its worker and the field's shape descriptor built for that mesh) and the solve seconds. The target's
-vertex count is also in every row of the main comparison.
+vertices, the same surface and skinning), direct and learned at K = 4: the first run's seconds (direct's
+builds the E_pen term and its worker for that mesh, which learned's then reuses) and the second run's (the
+solve; a learned run computes the field's shape descriptor in both). The target's vertex count is also in
+every row of the main comparison.
 
 Builds (Functions, E_pen terms, the field) are made by an untimed run first. JSON lines, then a table.
 """
@@ -36,6 +37,7 @@ from refm_opt.io.loaders import load_clip
 from refm_opt.pipeline import RetargetOptions, retarget
 from refm_opt.refine_direct import refine_direct
 from refm_opt.skeleton import Character, Motion
+from refm_opt.skinning import dense_weight_rows
 
 from evaluation.tables import markdown_table
 from evaluation.throughput_processes import refine_clips, split_row, throughput_options
@@ -139,8 +141,7 @@ def subdivided(character: Character, times: int) -> Character:
 
     vertices, faces = character.vertices, character.faces
     K = character.skin_joints.shape[1]
-    dense = np.zeros((len(vertices), character.skeleton.num_joints))
-    np.add.at(dense, (np.arange(len(vertices))[:, None], character.skin_joints), character.skin_weights)
+    dense = dense_weight_rows(character, np.arange(len(vertices)))  # (V, J)
     for _ in range(times):
         vertices, faces, attributes = trimesh.remesh.subdivide(vertices, faces, vertex_attributes={"w": dense})
         dense = attributes["w"]
@@ -161,7 +162,7 @@ def vertex_rows(retargeted: list, levels: list[int], frames: int, field_path, st
         p = replace(pair, target=replace(pair.target, character=character))
         for method in ("direct", "learned"):
             seconds = []
-            for _ in range(2):  # the first builds the E_pen term and the field's descriptor for this mesh
+            for _ in range(2):  # direct's first run builds the E_pen term and its worker for this mesh
                 t0 = time.perf_counter()
                 report = _refined(method, p, motion, options, field_path)
                 seconds.append(time.perf_counter() - t0)

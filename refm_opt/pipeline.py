@@ -63,7 +63,7 @@ class RetargetOptions:
     source_bvh_positions: str = "auto"
     target_bvh_positions: str = "auto"
     config: RetargetConfig = RetargetConfig()  # every setting of the methods (``refm_opt.config``)
-    field: str | Path | None = None  # --refine learned: a trained field's path (without suffix); None: the packaged one
+    field: str | Path | None = None  # --refine learned: a trained field (with or without suffix); None: the packaged one
 
     @property
     def mask(self) -> str:
