@@ -7,8 +7,12 @@ Used by the viewer's browser tests and ``python -m evaluation.view.headless PAGE
 from __future__ import annotations
 
 import argparse
+import contextlib
 import io
+import os
+import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +23,13 @@ FLAGS = ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--use-ang
          "--enable-unsafe-swiftshader", "--window-size=1400,1000", "--force-device-scale-factor=1")
 
 
-def chromium(download_dir: Path | None = None):
-    """A selenium Chrome driver on the system Chromium (the caller quits it).
+@contextlib.contextmanager
+def chromium(download_dir: Path | None = None) -> Iterator:
+    """A selenium Chrome driver on the system Chromium, quit on leaving the ``with`` block.
+
+    Chromium's temporary files (the singleton socket folder it leaves behind when chromedriver quits it
+    among them) go to a folder of their own, removed with the driver, so no run leaves anything in the
+    system's temporary folder.
 
     Raises
     ------
@@ -40,7 +49,12 @@ def chromium(download_dir: Path | None = None):
     if download_dir is not None:
         options.add_experimental_option("prefs", {"download.default_directory": str(download_dir),
                                                   "download.prompt_for_download": False})
-    return webdriver.Chrome(service=Service(found[1]), options=options)
+    with tempfile.TemporaryDirectory(prefix="refm-chromium-") as scratch:
+        driver = webdriver.Chrome(service=Service(found[1], env={**os.environ, "TMPDIR": scratch}), options=options)
+        try:
+            yield driver
+        finally:
+            driver.quit()
 
 
 def wait_for(driver, script: str, timeout: float = 60.0):
@@ -83,15 +97,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("-o", "--output", type=Path, required=True, help="the screenshot (.png)")
     p.add_argument("--frame", type=int, default=0, help="the frame to show")
     args = p.parse_args(argv)
-    driver = chromium()
-    try:
+    with chromium() as driver:
         open_page(driver, args.page.resolve().as_uri())
         driver.execute_script(f"refmPlayer.seekFrame({args.frame})")
         time.sleep(0.5)
         args.output.write_bytes(driver.get_screenshot_as_png())
         errors = console_errors(driver)
-    finally:
-        driver.quit()
     for e in errors:
         print("console error:", e)
     print(f"wrote {args.output}")

@@ -1,9 +1,11 @@
 """refm view and refm study: the pages' data, the served page, the blind key, the ranking summary, and the
-pages in a real headless Chromium (frames advance, the canvas is drawn, no console errors)."""
+pages in a real headless Chromium (frames advance, the canvas is drawn, no console errors, nothing left
+in the temporary folder)."""
 
 import base64
 import json
 import re
+import tempfile
 import threading
 import urllib.error
 import urllib.request
@@ -190,8 +192,7 @@ def test_study_summary_mean_ranks_and_refusals(study, tmp_path, capsys):
 def test_view_page_plays_in_chromium(view_page, batch_folder):
     from selenium.webdriver.support.ui import Select
 
-    driver = chromium()
-    try:
+    with chromium() as driver:
         open_page(driver, view_page.as_uri())
         canvas = driver.find_element("id", "view")
         first = element_pixels(driver, canvas).astype(float)
@@ -230,16 +231,14 @@ def test_view_page_plays_in_chromium(view_page, batch_folder):
         finally:
             server.shutdown()
             server.server_close()
-    finally:
-        driver.quit()
 
 
 def test_study_page_ranks_one_item_in_chromium(study, tmp_path):
     from selenium.webdriver.support.ui import Select
 
     page, key = study
-    driver = chromium(download_dir=tmp_path)
-    try:
+    leftovers = set(Path(tempfile.gettempdir()).glob("org.chromium.Chromium.*"))
+    with chromium(download_dir=tmp_path) as driver:
         open_page(driver, page.as_uri())
         driver.find_element("id", "rater").send_keys("tester")
         driver.find_element("id", "next").click()
@@ -252,8 +251,8 @@ def test_study_page_ranks_one_item_in_chromium(study, tmp_path):
         driver.find_element("id", "export").click()
         csv_text = driver.find_element("id", "csv").get_attribute("value")
         assert console_errors(driver) == []
-    finally:
-        driver.quit()
+    # Chromium's singleton socket folder went with the driver's own temporary folder.
+    assert set(Path(tempfile.gettempdir()).glob("org.chromium.Chromium.*")) == leftovers
     ratings = tmp_path / "ratings.csv"
     ratings.write_text(csv_text)
     assert len(csv_text.splitlines()) == 1 + 3 * 2 and csv_text.splitlines()[1].startswith(f"tester,{key['study_id']},")
