@@ -11,7 +11,8 @@ from evaluation.view.browser_setup import find_chromium
 
 
 def chromium(download_dir=None):
-    """A headless Chromium driver (a context manager that quits it), or skip (fail in CI) when Chromium, chromedriver or selenium is missing."""
+    """A headless Chromium driver (a context manager that quits it), or skip (fail in CI) when Chromium,
+    chromedriver or selenium is missing."""
     reason = None
     if find_chromium() is None:
         reason = "Chromium or chromedriver not installed"
