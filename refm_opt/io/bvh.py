@@ -130,6 +130,17 @@ class _Tokens:
         return np.array(vals)
 
 
+@dataclass
+class _OpenJoint:
+    """A joint block the hierarchy parser is inside: its joint's index, the lines seen so far, whether it has a child."""
+
+    index: int
+    name_line: int
+    offset_line: int | None = None
+    channels_line: int | None = None
+    has_child: bool = False
+
+
 def _parse_hierarchy(tokens: _Tokens):
     names: list[str] = []
     parents: list[int] = []
@@ -144,7 +155,7 @@ def _parse_hierarchy(tokens: _Tokens):
         raise InputError(f"expected 'ROOT', found {tok!r}", path, f"line {line}")
 
     used: set[str] = set()
-    open_joints: list[list] = []  # [index, line of its name, has an OFFSET] of every joint whose block is open
+    open_joints: list[_OpenJoint] = []  # every joint whose block is open, innermost last
 
     def open_joint(parent: int, name_line: int, end: bool, name: str) -> None:
         if name in used:
@@ -156,23 +167,33 @@ def _parse_hierarchy(tokens: _Tokens):
         channels.append(())
         offsets.append(np.zeros(3))
         tokens.expect("{")
-        open_joints.append([len(names) - 1, name_line, False])
+        open_joints.append(_OpenJoint(len(names) - 1, name_line))
 
     root_name, root_line = tokens.next()
     open_joint(-1, root_line, False, root_name)
     while open_joints:
-        idx, name_line, _ = open_joints[-1]
+        block = open_joints[-1]
+        idx = block.index
         name, end = names[idx], is_end[idx]
         tok, line = tokens.next()
         key = tok.upper()
+        first = {"OFFSET": block.offset_line, "CHANNELS": block.channels_line}.get(key)
         if key == "}":
-            if not open_joints[-1][2]:
-                raise InputError(f"joint {name!r} has no OFFSET", path, f"line {name_line}")
+            if block.offset_line is None:
+                raise InputError(f"joint {name!r} has no OFFSET", path, f"line {block.name_line}")
             open_joints.pop()
+        elif first is not None:
+            # Which of the two counts would be a guess (Blender's importer reads the lines after the name by position).
+            raise InputError(f"joint {name!r} has a second {key} (the first on line {first})", path, f"line {line}")
         elif key == "OFFSET":
             offsets[idx] = tokens.floats(3)
-            open_joints[-1][2] = True
+            block.offset_line = line
+        elif key == "CHANNELS" and not end and block.has_child:
+            # The motion's columns follow the CHANNELS lines in file order, which this reader takes to be the joints'.
+            raise InputError(f"joint {name!r} lists its CHANNELS after a child joint (they come before its children)",
+                             path, f"line {line}")
         elif key == "CHANNELS" and not end:
+            block.channels_line = line
             cnt_tok, cnt_line = tokens.next()
             if not cnt_tok.isdigit() or int(cnt_tok) > MAX_CHANNELS:
                 raise InputError(f"expected a channel count of 0 to {MAX_CHANNELS}, found {cnt_tok!r}", path,
@@ -188,9 +209,11 @@ def _parse_hierarchy(tokens: _Tokens):
                 raise InputError(f"joint {name!r} lists a channel twice: {chans}", path, f"line {cnt_line}")
             channels[idx] = tuple(chans)
         elif key == "JOINT" and not end:
+            block.has_child = True
             child, cline = tokens.next()
             open_joint(idx, cline, False, child)
         elif key == "END" and not end:
+            block.has_child = True
             tokens.expect("Site")
             base = f"{name}_End"
             end_name, k = base, 1
@@ -341,7 +364,8 @@ def read_bvh(path: str | Path, units: str | float = "auto", positions: str = "au
     Raises
     ------
     InputError naming the file and line for malformed, truncated or
-    non-finite input, zero frames, duplicate joints or unknown channels.
+    non-finite input, zero frames, duplicate joints, unknown channels, a
+    joint's second OFFSET or CHANNELS, or CHANNELS after the joint's children.
     """
     path = Path(path)
     if positions not in POSITION_CONVENTIONS:

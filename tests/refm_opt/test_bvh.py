@@ -87,6 +87,16 @@ BAD_CASES = {
     "bad_offset": (SMALL.replace("OFFSET 3 -1 0", "OFFSET 3 -1"), "expected a number"),
     "huge_offset": (SMALL.replace("OFFSET 3 -1 0", "OFFSET 3 -1e200 0"), "beyond 1e+09 file units"),
     "wrong_count": (SMALL.replace("1 2 3 4 5 6\n", "1 2 3 4 5\n"), "has 17 values"),
+    "second_offset": (SMALL.replace("OFFSET 3 -1 0", "OFFSET 3 -1 0\n    OFFSET 3 -1 0"), "second OFFSET (the first on line"),
+    "second_channels": (SMALL.replace("CHANNELS 3 Xrotation Zrotation Yrotation",
+                                      "CHANNELS 3 Xrotation Zrotation Yrotation\n    CHANNELS 3 Zrotation Xrotation Yrotation"),
+                        "second CHANNELS (the first on line"),
+    # The same channels, but listed after Chest's own child, so the motion's columns would follow another order.
+    "channels_after_child": (SMALL.replace("    CHANNELS 6 Xposition Yposition Zposition Yrotation Xrotation Zrotation\n", "")
+                             .replace("        OFFSET 0 5 0\n      }\n    }\n",
+                                      "        OFFSET 0 5 0\n      }\n    }\n"
+                                      "    CHANNELS 6 Xposition Yposition Zposition Yrotation Xrotation Zrotation\n"),
+                             "lists its CHANNELS after a child joint"),
 }
 
 
