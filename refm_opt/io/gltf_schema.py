@@ -5,7 +5,10 @@ holding only what the reader needs (asset, scenes, nodes, meshes,
 accessors, buffer views, buffers, skins, animations), every value of the
 type the spec gives and every index in range (indices must be integers:
 JSON ``3.0`` or ``"3"`` or a negative number are refused, never coerced or
-counted from the end). Anything else (materials, textures, extensions) is
+counted from the end), no index listed twice where the spec wants unique
+items (scene roots, children, skin joints), node rotations unit quaternions
+within the Khronos validator's tolerance (then normalised) and the asset's
+version 2.x. Anything else (materials, textures, extensions) is
 dropped, so the object model built from the copy meets no value it cannot
 use. Errors are ``InputError`` naming the file and the field, e.g.
 ``field nodes[3].mesh``.
@@ -23,6 +26,7 @@ COMPONENT_TYPES = (5120, 5121, 5122, 5123, 5125, 5126)
 INDEX_COMPONENT_TYPES = (5121, 5123, 5125)
 ACCESSOR_TYPES = ("SCALAR", "VEC2", "VEC3", "VEC4", "MAT2", "MAT3", "MAT4")
 INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
+UNIT_QUATERNION_TOLERANCE = 0.00769  # |length - 1| the Khronos glTF-Validator accepts (quantisation error)
 _ATTRIBUTE_PREFIXES = ("POSITION", "NORMAL", "JOINTS_", "WEIGHTS_")
 
 
@@ -67,6 +71,23 @@ class _Checker:
                 raise self.fail(f"{where}[{k}]", f"expected a finite number, found {x!r}")
         return [float(x) for x in items]
 
+    def unit_quaternion(self, value: Any, where: str) -> list[float]:
+        """Four numbers of length 1 within ``UNIT_QUATERNION_TOLERANCE``, normalised."""
+        q = self.numbers(value, where, 4)
+        length = math.sqrt(sum(x * x for x in q))
+        if abs(length - 1.0) > UNIT_QUATERNION_TOLERANCE:
+            raise self.fail(where, f"a rotation must be a unit quaternion, found one of length {length:.6g}")
+        return [x / length for x in q]
+
+    def distinct(self, items: list[int], where: str, of: str) -> list[int]:
+        """Indices ``items`` into ``of``, refused where one repeats (the spec's ``uniqueItems``)."""
+        first: dict = {}
+        for k, x in enumerate(items):
+            if x in first:
+                raise self.fail(f"{where}[{k}]", f"{of}[{x}] is listed twice (also at {where}[{first[x]}])")
+            first[x] = k
+        return items
+
     def boolean(self, value: Any, where: str) -> bool:
         if not isinstance(value, bool):
             raise self.fail(where, f"expected true or false, found {value!r}")
@@ -102,11 +123,17 @@ def checked_document(raw: Any, path: str | Path) -> dict:
     c = _Checker(raw if isinstance(raw, dict) else {}, path)
     raw = c.obj(raw, "(top level)")
     idx = lambda of: (lambda v, w: c.index(v, w, of))  # noqa: E731
-    indices = lambda of: (lambda v, w: [c.index(x, f"{w}[{k}]", of) for k, x in enumerate(c.array(v, w))])  # noqa: E731
+    indices = lambda of: (lambda v, w: c.distinct([c.index(x, f"{w}[{k}]", of) for k, x in enumerate(c.array(v, w))], w, of))  # noqa: E731
     nonneg = lambda v, w: c.integer(v, w)  # noqa: E731
     positive = lambda v, w: c.integer(v, w, 1)  # noqa: E731
     text = lambda v, w: c.string(v, w)  # noqa: E731
     vec = lambda n: (lambda v, w: c.numbers(v, w, n))  # noqa: E731
+
+    def version(v, w):
+        v = c.string(v, w)
+        if v.split(".")[0] != "2":
+            raise c.fail(w, f"glTF {v} is not supported (this reader reads glTF 2.x)")
+        return v
 
     def attributes(v, w):
         out = {}
@@ -136,13 +163,13 @@ def checked_document(raw: Any, path: str | Path) -> dict:
         return out
 
     doc = {"asset": c.fields(c.obj(raw.get("asset", {"version": "2.0"}), "asset"), "asset",
-                             {"version": (True, text), "generator": (False, text)})}
+                             {"version": (True, version), "generator": (False, text)})}
     if "scene" in raw and raw["scene"] is not None:
         doc["scene"] = c.index(raw["scene"], "scene", "scenes")
     doc["scenes"] = c.each(raw, "scenes", lambda s, w: c.fields(s, w, {"name": (False, text), "nodes": (False, indices("nodes"))}))
     doc["nodes"] = c.each(raw, "nodes", lambda n, w: c.fields(n, w, {
         "name": (False, text), "children": (False, indices("nodes")), "mesh": (False, idx("meshes")),
-        "skin": (False, idx("skins")), "translation": (False, vec(3)), "rotation": (False, vec(4)),
+        "skin": (False, idx("skins")), "translation": (False, vec(3)), "rotation": (False, c.unit_quaternion),
         "scale": (False, vec(3)), "matrix": (False, vec(16))}))
     doc["meshes"] = c.each(raw, "meshes", mesh)
     doc["accessors"] = c.each(raw, "accessors", lambda a, w: c.fields(a, w, {

@@ -58,21 +58,37 @@ def _gltf(tmp_path, edit, name="bad.gltf"):
     return path
 
 
-@pytest.mark.parametrize("case, edit, field", [
-    ("missing mesh", lambda d: d["nodes"][-1].update(mesh=7), "nodes[3].mesh"),
+@pytest.mark.parametrize("case, edit, field, message", [
+    ("missing mesh", lambda d: d["nodes"][-1].update(mesh=7), "nodes[3].mesh", "refers to meshes[7]"),
     ("missing accessor", lambda d: d["meshes"][0]["primitives"][0]["attributes"].update(POSITION=99),
-     "meshes[0].primitives[0].attributes.POSITION"),
-    ("negative index", lambda d: d["nodes"][-1].update(skin=-1), "nodes[3].skin"),
+     "meshes[0].primitives[0].attributes.POSITION", "refers to accessors[99]"),
+    ("negative index", lambda d: d["nodes"][-1].update(skin=-1), "nodes[3].skin", "must be at least 0"),
     ("non-integer index", lambda d: d["meshes"][0]["primitives"][0]["attributes"].update(WEIGHTS_0="x"),
-     "meshes[0].primitives[0].attributes.WEIGHTS_0"),
-    ("fractional index", lambda d: d["skins"][0].update(joints=[0, 1.0, 2]), "skins[0].joints[1]"),
+     "meshes[0].primitives[0].attributes.WEIGHTS_0", "expected an integer"),
+    ("fractional index", lambda d: d["skins"][0].update(joints=[0, 1.0, 2]), "skins[0].joints[1]", "expected an integer"),
+    # What the Khronos glTF-Validator calls DUPLICATE_ELEMENTS, ROTATION_NON_UNIT and UNKNOWN_ASSET_MAJOR_VERSION.
+    ("joint listed twice", lambda d: d["skins"][0].update(joints=[0, 1, 1]), "skins[0].joints[2]",
+     "nodes[1] is listed twice (also at skins[0].joints[1])"),
+    ("scene root listed twice", lambda d: d["scenes"][0].update(nodes=[0, 3, 0]), "scenes[0].nodes[2]", "listed twice"),
+    ("zero rotation", lambda d: d["nodes"][1].update(rotation=[0, 0, 0, 0]), "nodes[1].rotation", "length 0"),
+    ("non-unit rotation", lambda d: d["nodes"][1].update(rotation=[0, 0, 0, 1.5]), "nodes[1].rotation", "length 1.5"),
+    ("glTF 1.0", lambda d: d["asset"].update(version="1.0"), "asset.version", "glTF 1.0 is not supported"),
 ])
-def test_gltf_bad_indices_name_the_field(tmp_path, capsys, demo_paths, case, edit, field):
+def test_gltf_bad_fields_name_the_field(tmp_path, capsys, demo_paths, case, edit, field, message):
     path = _gltf(tmp_path, edit)
     out = tmp_path / "out.bvh"
     code, err = _run(_retarget(demo_paths[0], path, out), capsys)
-    _assert_refused(code, err, path, f"field {field}")
+    _assert_refused(code, err, path, f"field {field}", message)
     assert not out.exists()
+
+
+def test_gltf_rotation_within_the_validators_tolerance_is_normalised(tmp_path):
+    from refm_opt.io.gltf_schema import checked_document
+
+    path = _gltf(tmp_path, lambda d: d["nodes"][1].update(rotation=[0, 0.603, 0, 0.804]))  # length 1.005
+    doc = checked_document(json.loads(path.read_text()), path)
+    np.testing.assert_allclose(doc["nodes"][1]["rotation"], [0, 0.6, 0, 0.8], atol=1e-12)
+    read_gltf(path)
 
 
 @pytest.mark.parametrize("uri", ["../../../etc/passwd", "/etc/passwd", "file:///etc/passwd", "http://example.com/a.bin",
