@@ -32,6 +32,7 @@ from refm_opt.errors import InputError, NoAnimationError, NoSkinnedMeshError
 from refm_opt.io.bind_pose import decompose_matrices, local_from_world
 from refm_opt.io.gltf_buffers import BufferReader, load_document
 from refm_opt.io.gltf_nodes import decompose, node_local_matrix, node_parents, node_world_matrices, skeleton_nodes
+from refm_opt.io.gltf_schema import UNIT_QUATERNION_TOLERANCE
 from refm_opt.io.merged_mesh import MergedMesh, rigid_binding
 from refm_opt.io.skin_weights import mesh_skin
 from refm_opt.skeleton import Character, Motion, Skeleton
@@ -338,10 +339,22 @@ def _joint_tracks(anim: pygltflib.Animation, reader: BufferReader, node_to_joint
             continue
         if np.any(np.diff(times) < 0):
             raise InputError(f"animation channel {c}: keyframe times are not increasing", path)
+        if ch.target.path == "rotation":
+            _check_unit_keys(values[1::3] if interp == "CUBICSPLINE" else values, f"animation channel {c}", path)
         tracks.append((node_to_joint[ch.target.node], ch.target.path, times, values, interp))
     if not tracks:
         raise InputError("the animation has no rotation or translation channel on a skeleton joint", path)
     return tracks
+
+
+def _check_unit_keys(keys: np.ndarray, what: str, path: Path) -> None:
+    """Refuse rotation keyframes (K, 4) off unit length by more than the Khronos validator allows (a zero or
+    corrupt key would otherwise be read as some other rotation); the sampler normalises the rest."""
+    length = np.linalg.norm(keys, axis=1)
+    bad = np.flatnonzero(np.abs(length - 1.0) > UNIT_QUATERNION_TOLERANCE)
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(f"{what}: rotation keyframe {k} is not a unit quaternion (length {length[k]:.6g})", path)
 
 
 def _rest_locals(doc: pygltflib.GLTF2, rig: GltfRig) -> tuple[np.ndarray, np.ndarray]:

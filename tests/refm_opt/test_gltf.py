@@ -112,6 +112,38 @@ def test_node_cycle_is_rejected(tmp_path, demo_target):
         read_gltf_character(path)
 
 
+def _with_rotation_key(tmp_path, demo_target, demo_clip, scale, name):
+    """The demo motion as a GLB whose first rotation channel's key 2 is multiplied by ``scale``."""
+    from refm_opt.pipeline import RetargetOptions, retarget
+
+    ch = demo_target.character
+    motion = retarget(demo_clip, demo_target, RetargetOptions(frames="0:6")).motion
+    doc = pygltflib.GLTF2().load_from_bytes(glb_bytes(ch.skeleton, ch, motion))
+    anim = doc.animations[0]
+    channel = next(c for c in anim.channels if c.target.path == "rotation")
+    accessor = doc.accessors[anim.samplers[channel.sampler].output]
+    start = (doc.bufferViews[accessor.bufferView].byteOffset or 0) + (accessor.byteOffset or 0) + 2 * 16
+    blob = bytearray(doc.binary_blob())
+    key = np.frombuffer(bytes(blob[start:start + 16]), "<f4")
+    blob[start:start + 16] = (key * scale).astype("<f4").tobytes()
+    doc.set_binary_blob(bytes(blob))
+    path = tmp_path / name
+    doc.save(str(path))
+    return path
+
+
+def test_rotation_keys_off_unit_length_are_refused(tmp_path, demo_target, demo_clip):
+    path = _with_rotation_key(tmp_path, demo_target, demo_clip, 0.0, "zero_key.glb")
+    with pytest.raises(InputError, match="rotation keyframe 2 is not a unit quaternion .length 0.") as err:
+        read_gltf_motion(path)
+    assert str(path) in str(err.value)
+    # Within the Khronos validator's tolerance (quantised keys) the key is read as its unit quaternion.
+    exact = _with_rotation_key(tmp_path, demo_target, demo_clip, 1.0, "exact.glb")
+    rounded = _with_rotation_key(tmp_path, demo_target, demo_clip, 1.005, "rounded.glb")
+    (_, a), (_, b) = read_gltf_motion(exact), read_gltf_motion(rounded)
+    np.testing.assert_allclose(b.rotations, a.rotations, atol=1e-6)
+
+
 def test_reads_shared_quaternius_characters(shared_data):
     for name in ("Superhero_Male_FullBody", "Superhero_Female_FullBody"):
         ch = read_gltf_character(shared_data / "characters" / "quaternius" / f"{name}.gltf")
