@@ -257,7 +257,7 @@ def _parse_motion(lines: list[str], start: int, num_channels: int, path: str) ->
         raise InputError(f"frame time {value!r} is not a number", path, f"line {i}") from None
     if not (np.isfinite(frame_time) and frame_time > 0):
         raise InputError(f"frame time must be positive, got {value!r}", path, f"line {i}")
-    check_fps(1.0 / frame_time, path, f"line {i} (frame time {value})")
+    check_fps(_snap_fps(frame_time), path, f"line {i} (frame time {value})")  # the rate the clip will have
     if frames <= 0:
         raise InputError(f"the clip has {frames} frames (empty clip)", path, f"line {i - 1}")
     body = lines[i:]

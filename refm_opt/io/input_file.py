@@ -43,11 +43,12 @@ def read_input_bytes(path: str | Path) -> bytes:
 
 
 def read_input_lines(path: str | Path) -> list[str]:
-    """The lines of a regular input text file (UTF-8, undecodable bytes replaced; ``\n``, ``\r\n`` or ``\r``
-    ends a line), read line by line so that no copy of the whole text is held beside the list."""
+    """The lines of a regular input text file (UTF-8, a leading byte order mark dropped as Windows editors
+    write one, undecodable bytes replaced; ``\n``, ``\r\n`` or ``\r`` ends a line), read line by line so that
+    no copy of the whole text is held beside the list."""
     path = check_input_file(path)
     try:
-        with path.open(encoding="utf-8", errors="replace", newline=None) as fh:
+        with path.open(encoding="utf-8-sig", errors="replace", newline=None) as fh:
             return [line.rstrip("\n") for line in fh]
     except OSError as exc:
         raise InputError(f"cannot read: {exc.strerror}", path) from None

@@ -1,4 +1,4 @@
-"""Reading TOML files with errors that name the file."""
+"""Reading TOML files (mappings, configurations, batch lists) with errors that name the file."""
 
 from __future__ import annotations
 
@@ -6,14 +6,24 @@ import tomllib
 from pathlib import Path
 
 from refm_opt.errors import InputError
+from refm_opt.io.input_file import read_input_bytes
 
 
 def read_toml(path: str | Path, what: str = "file") -> dict:
-    """Parse a TOML file; unreadable or malformed files raise ``InputError`` naming it (``what`` in the message)."""
+    """Parse a TOML file (UTF-8, a leading byte order mark dropped).
+
+    Raises
+    ------
+    InputError naming the file (``what`` in the message) when it is missing, not a regular file (a FIFO is
+    refused without blocking), unreadable, not UTF-8 (with the byte) or malformed TOML.
+    """
     path = Path(path)
+    data = read_input_bytes(path)
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"cannot read {what} ({exc.strerror})", path) from None
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"the {what} is not UTF-8 text ({exc.reason})", path, f"byte {exc.start}") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"malformed TOML ({exc})", path) from None

@@ -75,6 +75,15 @@ def test_demo_clip_unit_is_centimetres(demo_paths):
     assert 1.5 < pos[:, :, 1].max() < 2.0  # a standing adult, in metres
 
 
+def test_byte_order_mark_and_windows_line_ends_are_read(tmp_path):
+    plain = read_bvh(write(tmp_path, SMALL), units="cm")
+    path = tmp_path / "bom.bvh"
+    path.write_bytes(b"\xef\xbb\xbf" + SMALL.replace("\n", "\r\n").encode())  # as Windows Notepad saves it
+    marked = read_bvh(path, units="cm")
+    assert marked.skeleton.names == plain.skeleton.names
+    assert_same_motion(plain, marked)
+
+
 BAD_CASES = {
     "truncated_hierarchy": (SMALL[:200], "unexpected end of HIERARCHY"),
     "truncated_motion": (SMALL[: SMALL.rindex("3 92")], "only 2 are present"),
@@ -87,6 +96,7 @@ BAD_CASES = {
     "bad_offset": (SMALL.replace("OFFSET 3 -1 0", "OFFSET 3 -1"), "expected a number"),
     "huge_offset": (SMALL.replace("OFFSET 3 -1 0", "OFFSET 3 -1e200 0"), "beyond 1e+09 file units"),
     "wrong_count": (SMALL.replace("1 2 3 4 5 6\n", "1 2 3 4 5\n"), "has 17 values"),
+    "huge_frame_time": (SMALL.replace("Frame Time: 0.0333333", "Frame Time: 1e300"), "frame rate must be in"),
     "second_offset": (SMALL.replace("OFFSET 3 -1 0", "OFFSET 3 -1 0\n    OFFSET 3 -1 0"), "second OFFSET (the first on line"),
     "second_channels": (SMALL.replace("CHANNELS 3 Xrotation Zrotation Yrotation",
                                       "CHANNELS 3 Xrotation Zrotation Yrotation\n    CHANNELS 3 Zrotation Xrotation Yrotation"),

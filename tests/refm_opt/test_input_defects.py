@@ -228,6 +228,19 @@ def _write_small(tmp_path):
     return path
 
 
+def test_mapping_file_that_is_a_fifo_or_not_utf8_is_refused(tmp_path, capsys, demo_paths):
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)  # read_text would block on it forever
+    latin1 = tmp_path / "latin1.toml"
+    latin1.write_bytes("[joints]\nHips = \"Hüfte\"\n".encode("latin-1"))
+    out = tmp_path / "out.bvh"
+    for mapping, fragments in ((fifo, ("is a FIFO, not a regular file",)),
+                               (latin1, ("the mapping file is not UTF-8 text", "byte 18"))):
+        code, err = _run(_retarget(*demo_paths[:2], out, "--map", mapping), capsys)
+        _assert_refused(code, err, mapping, *fragments)
+    assert not out.exists()
+
+
 def test_folder_and_fifo_inputs_say_what_they_are(tmp_path, capsys, demo_paths):
     folder = tmp_path / "clip.bvh"
     folder.mkdir()

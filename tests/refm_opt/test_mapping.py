@@ -49,6 +49,12 @@ def test_user_mapping_file(tmp_path, demo_target):
     assert len(m.mapped) == 65 and m.mapped["LeftHand"] == f"jnt_{sk.index['mixamorig:LeftHand']:02d}"
 
 
+def test_mapping_file_with_a_byte_order_mark(tmp_path, demo_target):
+    f = tmp_path / "map.toml"
+    f.write_bytes(b"\xef\xbb\xbf" + b'[joints]\nLeftHand = "mixamorig:LeftHand"\n')  # as Windows Notepad saves it
+    assert map_rig(demo_target.skeleton, f).mapped["LeftHand"] == "mixamorig:LeftHand"
+
+
 @pytest.mark.parametrize("text,message", [
     ('[joints]\nLeftElbow = "a"', "not a canonical joint"),
     ('[joints]\nLeftHand = "no_such_joint"', "no joint named"),
