@@ -15,11 +15,13 @@ to the manifest's folder.
 from __future__ import annotations
 
 import csv
+import io
 import glob
 from dataclasses import dataclass
 from pathlib import Path
 
 from refm_opt.errors import InputError
+from refm_opt.io.input_file import read_input_text
 from refm_opt.io.toml_file import read_toml
 
 OPTION_KEYS = ("fps", "frames", "solver", "steps", "mask", "align", "animation")
@@ -126,15 +128,18 @@ def _relative_to(base: Path, value) -> Path:
 def read_manifest(path: str | Path) -> list[BatchItem]:
     """The items of a CSV or TOML manifest (module notes); errors name the file and the row."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise InputError("the manifest does not exist", path)
     base = path.parent
     if path.suffix.lower() == ".csv":
-        with path.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
+        reader = csv.DictReader(io.StringIO(read_input_text(path, "manifest"), newline=""))
+        try:
+            rows = list(reader)
+        except csv.Error as exc:
+            raise InputError(f"malformed CSV ({exc})", path, f"line {reader.line_num + 1}") from None  # the failing record
         items = [_row_item(r, base, f"{path} row {k + 2}") for k, r in enumerate(rows)]
     elif path.suffix.lower() == ".toml":
-        data = read_toml(path)
+        data = read_toml(path, "manifest")
         tables = data.get("item", [])
         if not isinstance(tables, list):
             raise InputError("a TOML manifest holds [[item]] tables", path)

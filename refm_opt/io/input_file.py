@@ -52,3 +52,14 @@ def read_input_lines(path: str | Path) -> list[str]:
             return [line.rstrip("\n") for line in fh]
     except OSError as exc:
         raise InputError(f"cannot read: {exc.strerror}", path) from None
+
+
+def read_input_text(path: str | Path, what: str = "file") -> str:
+    """The text of a regular input file in UTF-8 (``read_input_bytes`` first), a leading byte order mark dropped
+    (Windows editors and Excel's "CSV UTF-8" write one); invalid UTF-8 is an ``InputError`` naming the byte."""
+    data = read_input_bytes(path)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"the {what} is not UTF-8 text ({exc.reason})", path, f"byte {exc.start}") from None
+

@@ -6,7 +6,7 @@ import tomllib
 from pathlib import Path
 
 from refm_opt.errors import InputError
-from refm_opt.io.input_file import read_input_bytes
+from refm_opt.io.input_file import read_input_text
 
 
 def read_toml(path: str | Path, what: str = "file") -> dict:
@@ -18,11 +18,7 @@ def read_toml(path: str | Path, what: str = "file") -> dict:
     refused without blocking), unreadable, not UTF-8 (with the byte) or malformed TOML.
     """
     path = Path(path)
-    data = read_input_bytes(path)
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InputError(f"the {what} is not UTF-8 text ({exc.reason})", path, f"byte {exc.start}") from None
+    text = read_input_text(path, what)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -58,6 +58,21 @@ def test_manifests_in_csv_and_toml(inputs, tmp_path):
         read_manifest(tmp_path / "gone.csv")
 
 
+def test_csv_manifest_as_excel_saves_it_and_malformed_ones(inputs, tmp_path):
+    clips, character = inputs
+    excel = tmp_path / "excel.csv"  # Excel's "CSV UTF-8": a byte order mark and CRLF line ends
+    excel.write_bytes(b"\xef\xbb\xbf" + f"source,target,method\r\na/walk.bvh,{character},ik\r\n".encode())
+    assert [(i.source, i.method) for i in read_manifest(excel)] == [(tmp_path / "a" / "walk.bvh", "ik")]
+    latin1 = tmp_path / "latin1.csv"
+    latin1.write_bytes(f"source,target\na/walk.bvh,{character}\n# Hüfte\n".encode("latin-1"))
+    with pytest.raises(InputError, match=r"latin1.csv, byte \d+: the manifest is not UTF-8 text"):
+        read_manifest(latin1)
+    huge = tmp_path / "huge.csv"
+    huge.write_text(f"source,target\na/walk.bvh,{character}\n\"{'x' * 200_000}\",y\n")
+    with pytest.raises(InputError, match=r"huge.csv, line 3: malformed CSV \(field larger than field limit"):
+        read_manifest(huge)
+
+
 def test_batch_writes_every_item_and_resumes_by_config_hash(inputs, tmp_path, monkeypatch):
     clips, character = inputs
     out = tmp_path / "out"
