@@ -15,8 +15,8 @@ to the manifest's folder.
 from __future__ import annotations
 
 import csv
-import io
 import glob
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
