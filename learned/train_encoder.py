@@ -14,9 +14,11 @@ stopped (``resume=True``).
 
 Default budget (``TrainConfig()``, 2 cores): 42,680 views of 440
 identities (64 CMU clips, 97 views each; 339 train, 41 validation, 60 test),
-60 epochs of 11 batches of 128 windows and 64 wrong motions: 23 minutes,
+72 epochs of 11 batches of 128 windows and 64 wrong motions: 27 minutes,
 after about 4 minutes of building the set with two processes (measured on this
-project's 2-core machine). ``QUICK``
+project's 2-core machine; with 60 epochs, the earlier default, the held-out
+clips' positives were 0.9871 against 0.9888 and their negatives 0.038
+against 0.013). ``QUICK``
 trains a few steps for tests.
 """
 
@@ -45,7 +47,7 @@ log = logging.getLogger(__name__)
 class TrainConfig:
     """Optimisation settings (the report: Adam 1e-3, cosine to 1e-6, temperature 0.1)."""
 
-    epochs: int = 60
+    epochs: int = 72
     identities_per_batch: int = 32
     views_per_identity: int = 4
     lr: float = 1e-3
