@@ -104,8 +104,9 @@ def cmd_retarget(args: argparse.Namespace) -> int:
 
     report = retarget_files(args.source, args.target, args.output, _options(args), args.report,
                             args.report_metrics)
+    method = report["init"] if report["refine"] == "none" else f"{report['init']} + {report['refine']}"
     print(f"wrote {args.output}: {report['frames']} frames at {report['fps']:g} fps "
-          f"({report['init']} + {report['refine']}, {report['wall_time_s']:.2f} s)")
+          f"({report['frames'] / report['fps']:.2f} s of motion; {method} in {report['wall_time_s']:.2f} s)")
     if args.report:
         print(f"report: {args.report}")
     return 0
