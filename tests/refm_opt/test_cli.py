@@ -64,11 +64,15 @@ def test_fast_report_metrics_leave_the_mesh_metrics_out(tmp_path, demo_paths):
         k: v for k, v in fast.items() if k != "floor_pen"}
 
 
-def test_bvh_target_keeps_its_layout_and_unit(tmp_path, cmu131_path, demo_paths, capsys):
+def test_retarget_says_the_motions_length_apart_from_the_time_taken(tmp_path, cmu131_path, demo_paths, capsys):
     out = tmp_path / "on_cmu.bvh"
     assert main(["retarget", str(demo_paths[0]), "--target", str(cmu131_path), "-o", str(out), "--frames", "0:30"]) == 0
-    said = capsys.readouterr().out  # the motion's length apart from the time the run took
-    assert f"wrote {out}: 30 frames at 60 fps (0.50 s of motion; copy in " in said
+    assert f"wrote {out}: 30 frames at 60 fps (0.50 s of motion; copy in " in capsys.readouterr().out
+
+
+def test_bvh_target_keeps_its_layout_and_unit(tmp_path, cmu131_path, demo_paths):
+    out = tmp_path / "on_cmu.bvh"
+    assert main(["retarget", str(demo_paths[0]), "--target", str(cmu131_path), "-o", str(out)]) == 0
     text = out.read_text()
     assert "JOINT LeftCollar" in text and "Zrotation Xrotation Yrotation" in text
 
