@@ -100,13 +100,14 @@ def _options(args: argparse.Namespace):
 
 
 def cmd_retarget(args: argparse.Namespace) -> int:
+    from refm_opt.methods import method_name
     from refm_opt.pipeline import retarget_files
 
     report = retarget_files(args.source, args.target, args.output, _options(args), args.report,
                             args.report_metrics)
-    method = report["init"] if report["refine"] == "none" else f"{report['init']} + {report['refine']}"
     print(f"wrote {args.output}: {report['frames']} frames at {report['fps']:g} fps "
-          f"({report['frames'] / report['fps']:.2f} s of motion; {method} in {report['wall_time_s']:.2f} s)")
+          f"({report['frames'] / report['fps']:.2f} s of motion; "
+          f"{method_name(report['init'], report['refine'])} in {report['wall_time_s']:.2f} s)")
     if args.report:
         print(f"report: {args.report}")
     return 0

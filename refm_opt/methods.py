@@ -31,3 +31,9 @@ def method_options(method: str, frames: str | None = None, fps: float | None = N
     config = (config or RetargetConfig()).with_overrides(mask=mask or None, contact_hold=False if hold else None)
     options = RetargetOptions(init=init, refine=refine or "none", frames=frames, fps=fps, config=config)
     return replace(options, align=align) if align else options
+
+
+def method_name(init: str, refine: str | None = None) -> str:
+    """The method name (module notes) of an initialisation and a refinement (``None`` or ``"none"``: none),
+    as a report gives them; the inverse of ``method_options`` for these two parts."""
+    return init if refine in (None, "none") else f"{init}+{refine}"

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from refm_opt.errors import InputError
 from refm_opt.io.loaders import MOTION_SUFFIXES
+from refm_opt.methods import method_name
 
 log = logging.getLogger(__name__)
 
@@ -68,10 +69,7 @@ def _report_beside(path: Path) -> dict:
 
 def _method(report: dict) -> str | None:
     """The method a report names (``init+refine``), or None."""
-    if "init" not in report:
-        return None
-    refine = report.get("refine", "none")
-    return report["init"] if refine in (None, "none") else f"{report['init']}+{refine}"
+    return method_name(report["init"], report.get("refine")) if "init" in report else None
 
 
 def _path_in_report(report: dict, key: str, report_dir: Path) -> Path | None:

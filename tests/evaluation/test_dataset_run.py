@@ -5,7 +5,7 @@ import json
 import pytest
 
 from evaluation.dataset import Pair, read_rows, refresh_rows, run_pairs
-from refm_opt.methods import method_options
+from refm_opt.methods import method_name, method_options
 from refm_opt.errors import InputError
 
 
@@ -39,6 +39,13 @@ def test_method_names_carry_init_refine_and_mask():
     for bad in ("jump", "copy+dance", "ik+direct:loose"):
         with pytest.raises(InputError, match="unknown"):
             method_options(bad)
+
+
+def test_method_name_is_the_inverse_of_method_options():
+    for name in ("copy", "ik", "copy+direct", "ik+learned"):
+        options = method_options(name)
+        assert method_name(options.init, options.refine) == name
+    assert method_name("ik", None) == "ik"
 
 
 def test_unknown_mask_is_a_failed_row(tmp_path, demo_paths):
