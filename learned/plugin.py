@@ -6,7 +6,8 @@
 default ``DIR/cache``), trains, keeps the best checkpoint as
 ``DIR/encoder.safetensors`` + ``.json``, prints the held-out table and
 writes it to ``DIR/heldout.json``; ``--install`` copies the checkpoint over
-the packaged one. ``--quick`` trains a tiny encoder on the embedded demo
+the packaged one. ``--epochs``, ``--temperature`` and ``--hard-negatives``
+override ``learned.train_encoder.TrainConfig``'s. ``--quick`` trains a tiny encoder on the embedded demo
 clip and character (no shared data) in well under a minute.
 """
 
@@ -29,6 +30,9 @@ def configure_train(p: argparse.ArgumentParser) -> None:
                    help="bodies made from the presets and mixes (limbs scaled, rest arms, joints missing)")
     p.add_argument("--jobs", type=int, default=2, help="processes building the training set")
     p.add_argument("--epochs", type=int, help="override the number of epochs")
+    p.add_argument("--temperature", type=float, help="override the contrastive loss's temperature (default 0.1)")
+    p.add_argument("--hard-negatives", type=int,
+                   help="override the wrong motions per batch (mirrored, arm frozen, 0.5 s later; default 64)")
     p.add_argument("--quick", action="store_true", help="tiny run on the embedded demo data (tests)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if OUTPUT/resume.pt exists")
     p.add_argument("--install", action="store_true", help="copy the best checkpoint over the packaged encoder")
@@ -61,6 +65,7 @@ def run_train(args: argparse.Namespace) -> int:
     from learned.train_encoder import QUICK, TrainConfig, train_encoder
     from learned.training_set import TrainingSetConfig, build_training_set
     from refm_opt.data_paths import shared_clips, shared_data
+    from refm_opt.errors import InputError
     from refm_opt.io.atomic import atomic_write_text
 
     out = Path(args.output)
@@ -73,8 +78,11 @@ def run_train(args: argparse.Namespace) -> int:
         clips = shared_clips(data)
         chars = training_bodies(data, clips, args.random_characters, args.variants)
         set_config, encoder, train = TrainingSetConfig(), EncoderConfig(), TrainConfig()
-    if args.epochs is not None:
-        train = replace(train, epochs=args.epochs)
+    overrides = {"epochs": args.epochs, "temperature": args.temperature, "hard_negatives": args.hard_negatives}
+    train = replace(train, **{k: v for k, v in overrides.items() if v is not None})
+    if not train.temperature > 0 or train.hard_negatives < 0 or train.epochs < 1:
+        raise InputError(f"train-encoder: need --temperature > 0, --hard-negatives >= 0 and --epochs >= 1, "
+                         f"got {train.temperature}, {train.hard_negatives} and {train.epochs}")
     ts = build_training_set(clips, chars, Path(args.cache) if args.cache else out / "cache", set_config,
                             workers=args.jobs)
     print(f"training set: {ts.positions.shape[0]} views of {len(ts.identities)} identities on "

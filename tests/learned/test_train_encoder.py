@@ -51,6 +51,22 @@ def test_more_epochs_continue_from_the_resume_state(quick_run, tmp_path):
     assert len(hist) == 9 and [h["epoch"] for h in hist] == list(range(1, 10))
 
 
+def test_training_options_reach_the_checkpoint(tmp_path):
+    out = tmp_path / "options"
+    assert main(["train-encoder", "--quick", "-o", str(out), "--epochs", "1", "--temperature", "0.05",
+                 "--hard-negatives", "2"]) == 0
+    train = load_encoder(out / "encoder")[1]["training"]["train"]
+    assert (train["epochs"], train["temperature"], train["hard_negatives"]) == (1, 0.05, 2)
+
+
+@pytest.mark.parametrize("option", [["--temperature", "0"], ["--hard-negatives", "-1"], ["--epochs", "0"]])
+def test_impossible_training_options_are_refused_before_any_work(tmp_path, option, capsys):
+    out = tmp_path / "refused"
+    assert main(["train-encoder", "--quick", "-o", str(out), *option]) == 2
+    assert "train-encoder: need --temperature > 0" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_bad_checkpoint_is_named(tmp_path):
     from refm_opt.errors import InputError
 
