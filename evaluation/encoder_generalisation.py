@@ -54,10 +54,21 @@ def evaluate(checkpoint: str, sets: dict) -> dict[str, dict]:
     return out
 
 
+def checkpoint_labels(checkpoints: list[str]) -> dict[str, str]:
+    """Checkpoint path -> the fewest trailing path parts that tell it from the others (``run/encoder``)."""
+    parts = {c: Path(c).parts for c in checkpoints}
+    for n in range(1, max((len(p) for p in parts.values()), default=1) + 1):
+        labels = {c: "/".join(p[-n:]) for c, p in parts.items()}
+        if len(set(labels.values())) == len(labels):
+            return labels
+    return {c: c for c in checkpoints}
+
+
 def table(results: dict[str, dict[str, dict]]) -> str:
     """Markdown: one row per statistic, one column per (checkpoint, set)."""
     columns = [(c, s) for c, per_set in results.items() for s in per_set]
-    head = "| statistic | " + " | ".join(f"{Path(c).name}, {s}" for c, s in columns) + " |"
+    label = checkpoint_labels(list(results))
+    head = "| statistic | " + " | ".join(f"{label[c]}, {s}" for c, s in columns) + " |"
     lines = [head, "|---|" + "---:|" * len(columns)]
     for key, label in ROWS:
         cells = [results[c][s].get(key) for c, s in columns]

@@ -6,7 +6,7 @@
 default ``DIR/cache``), trains, keeps the best checkpoint as
 ``DIR/encoder.safetensors`` + ``.json``, prints the held-out table and
 writes it to ``DIR/heldout.json``; ``--install`` copies the checkpoint over
-the packaged one. ``--epochs``, ``--temperature`` and ``--hard-negatives``
+the packaged one. ``--epochs``, ``--temperature``, ``--hard-negatives`` and ``--keep``
 override ``learned.train_encoder.TrainConfig``'s. ``--quick`` trains a tiny encoder on the embedded demo
 clip and character (no shared data) in well under a minute.
 """
@@ -32,7 +32,9 @@ def configure_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--epochs", type=int, help="override the number of epochs")
     p.add_argument("--temperature", type=float, help="override the contrastive loss's temperature (default 0.1)")
     p.add_argument("--hard-negatives", type=int,
-                   help="override the wrong motions per batch (mirrored, arm frozen, 0.5 s later; default 64)")
+                   help="override the wrong motions per batch (mirrored, arm frozen, 0.5 s later; default 64, "
+                        "at most one per window of the batch)")
+    p.add_argument("--keep", help="checkpoint kept: best (lowest validation loss; default) or last (the last epoch's)")
     p.add_argument("--quick", action="store_true", help="tiny run on the embedded demo data (tests)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if OUTPUT/resume.pt exists")
     p.add_argument("--install", action="store_true", help="copy the best checkpoint over the packaged encoder")
@@ -78,8 +80,12 @@ def run_train(args: argparse.Namespace) -> int:
         clips = shared_clips(data)
         chars = training_bodies(data, clips, args.random_characters, args.variants)
         set_config, encoder, train = TrainingSetConfig(), EncoderConfig(), TrainConfig()
-    overrides = {"epochs": args.epochs, "temperature": args.temperature, "hard_negatives": args.hard_negatives}
-    train = replace(train, **{k: v for k, v in overrides.items() if v is not None})
+    overrides = {"epochs": args.epochs, "temperature": args.temperature, "hard_negatives": args.hard_negatives,
+                 "keep": args.keep}
+    try:
+        train = replace(train, **{k: v for k, v in overrides.items() if v is not None})
+    except ValueError as exc:
+        raise InputError(f"train-encoder: {exc}") from None
     if not train.temperature > 0 or train.hard_negatives < 0 or train.epochs < 1:
         raise InputError(f"train-encoder: need --temperature > 0, --hard-negatives >= 0 and --epochs >= 1, "
                          f"got {train.temperature}, {train.hard_negatives} and {train.epochs}")

@@ -9,8 +9,9 @@ the encoder learns to ignore the body without calling those the same motion. Ada
 decay to ``lr_min`` over all steps; after every epoch the validation loss
 (a fixed, seeded batch of every validation identity) is measured, the
 checkpoint with the lowest one is kept (``out/encoder.safetensors`` +
-``.json``) and ``out/resume.pt`` lets an interrupted run continue where it
-stopped (``resume=True``).
+``.json``; ``keep="last"`` keeps the last epoch's instead) and
+``out/resume.pt`` lets an interrupted run continue where it stopped
+(``resume=True``).
 
 Default budget (``TrainConfig()``, 2 cores): 42,680 views of 440
 identities (64 CMU clips, 97 views each; 339 train, 41 validation, 60 test),
@@ -43,6 +44,9 @@ from learned.wrong_motions import hard_negatives
 log = logging.getLogger(__name__)
 
 
+KEEP = ("best", "last")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Optimisation settings (the report: Adam 1e-3, cosine to 1e-6, temperature 0.1)."""
@@ -56,6 +60,11 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     hard_negatives: int = 64  # wrong motions per batch (``wrong_motions.hard_negatives``), negatives of every anchor
+    keep: str = "best"  # the checkpoint kept: "best" (lowest validation loss) or "last" (the last epoch's)
+
+    def __post_init__(self) -> None:
+        if self.keep not in KEEP:
+            raise ValueError(f"TrainConfig.keep must be one of {KEEP}, got {self.keep!r}")
 
 
 QUICK = TrainConfig(epochs=8, identities_per_batch=4, views_per_identity=3, hard_negatives=3)
@@ -93,10 +102,11 @@ def validation_loss(model: SemanticEncoderNet, ts: TrainingSet, views: np.ndarra
 
 def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | None = None,
                   config: TrainConfig = TrainConfig(), resume: bool = True, progress: bool = True) -> dict:
-    """Train, keep the best checkpoint in ``out``; returns ``{"history", "initial_val_loss", "best"}``.
+    """Train, keep a checkpoint in ``out``; returns ``{"history", "initial_val_loss", "best"}``.
 
     ``history`` has one entry per epoch: ``epoch``, ``train_loss`` (mean over its batches), ``val_loss``,
-    ``lr``, ``seconds``.
+    ``lr``, ``seconds``. ``best`` is the kept checkpoint's ``epoch`` and ``val_loss``: the lowest
+    validation loss, or with ``config.keep == "last"`` the last epoch (written after every epoch).
     """
     encoder = encoder or EncoderConfig()
     out = Path(out)
@@ -158,7 +168,7 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
         entry = {"epoch": state["epoch"], "train_loss": float(np.mean(losses)), "val_loss": val,
                  "lr": scheduler.get_last_lr()[0], "seconds": time.perf_counter() - t0}
         state["history"].append(entry)
-        if val < state["best_val"]:
+        if val < state["best_val"] or config.keep == "last":
             state["best_val"], state["best_epoch"] = val, state["epoch"]
             save_encoder(out / "encoder", model, {**meta, "best": {"epoch": state["epoch"], "val_loss": val}})
         save_resume_state(resume_path, state_for_resume(model, optimiser, scheduler, state))

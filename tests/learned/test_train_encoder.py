@@ -53,17 +53,24 @@ def test_more_epochs_continue_from_the_resume_state(quick_run, tmp_path):
 
 def test_training_options_reach_the_checkpoint(tmp_path):
     out = tmp_path / "options"
-    assert main(["train-encoder", "--quick", "-o", str(out), "--epochs", "1", "--temperature", "0.05",
-                 "--hard-negatives", "2"]) == 0
-    train = load_encoder(out / "encoder")[1]["training"]["train"]
-    assert (train["epochs"], train["temperature"], train["hard_negatives"]) == (1, 0.05, 2)
+    assert main(["train-encoder", "--quick", "-o", str(out), "--epochs", "3", "--temperature", "0.05",
+                 "--hard-negatives", "2", "--keep", "last"]) == 0
+    meta = load_encoder(out / "encoder")[1]
+    train = meta["training"]["train"]
+    assert (train["epochs"], train["temperature"], train["hard_negatives"], train["keep"]) == (3, 0.05, 2, "last")
+    history = json.loads((out / "heldout.json").read_text())["history"]
+    assert meta["best"] == {"epoch": 3, "val_loss": history[-1]["val_loss"]}  # the last epoch's, whatever its loss
 
 
-@pytest.mark.parametrize("option", [["--temperature", "0"], ["--hard-negatives", "-1"], ["--epochs", "0"]])
-def test_impossible_training_options_are_refused_before_any_work(tmp_path, option, capsys):
+@pytest.mark.parametrize("option, message", [(["--temperature", "0"], "need --temperature > 0"),
+                                             (["--hard-negatives", "-1"], "need --temperature > 0"),
+                                             (["--epochs", "0"], "need --temperature > 0"),
+                                             (["--keep", "first"], "keep must be one of")])
+def test_impossible_training_options_are_refused_before_any_work(tmp_path, option, message, capsys):
     out = tmp_path / "refused"
     assert main(["train-encoder", "--quick", "-o", str(out), *option]) == 2
-    assert "train-encoder: need --temperature > 0" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "refm: error: train-encoder: " in err and message in err
     assert not out.exists()
 
 
