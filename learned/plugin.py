@@ -3,12 +3,13 @@
 ``refm train-encoder -o DIR`` builds the training set from the shared data
 (``--data``, ``$REFM_DATA`` or ``../shared/data``) on the training bodies
 (``learned.character_pool.training_bodies``) with a cache (``--cache``,
-default ``DIR/cache``), trains, keeps the best checkpoint as
+default ``DIR/cache``), trains, keeps a checkpoint (``--keep``) as
 ``DIR/encoder.safetensors`` + ``.json``, prints the held-out table and
 writes it to ``DIR/heldout.json``; ``--install`` copies the checkpoint over
-the packaged one. ``--epochs``, ``--temperature``, ``--hard-negatives`` and ``--keep``
-override ``learned.train_encoder.TrainConfig``'s. ``--quick`` trains a tiny encoder on the embedded demo
-clip and character (no shared data) in well under a minute.
+the packaged one. ``--epochs``, ``--temperature``, ``--hard-negatives``
+and ``--keep`` override ``learned.train_encoder.TrainConfig``'s. ``--quick``
+trains a tiny encoder on the embedded demo clip and character (no shared
+data) in well under a minute.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def configure_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--keep", help="checkpoint kept: best (lowest validation loss; default) or last (the last epoch's)")
     p.add_argument("--quick", action="store_true", help="tiny run on the embedded demo data (tests)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if OUTPUT/resume.pt exists")
-    p.add_argument("--install", action="store_true", help="copy the best checkpoint over the packaged encoder")
+    p.add_argument("--install", action="store_true", help="copy the kept checkpoint over the packaged encoder")
 
 
 def quick_inputs() -> tuple[list[Path], dict]:
@@ -86,9 +87,6 @@ def run_train(args: argparse.Namespace) -> int:
         train = replace(train, **{k: v for k, v in overrides.items() if v is not None})
     except ValueError as exc:
         raise InputError(f"train-encoder: {exc}") from None
-    if not train.temperature > 0 or train.hard_negatives < 0 or train.epochs < 1:
-        raise InputError(f"train-encoder: need --temperature > 0, --hard-negatives >= 0 and --epochs >= 1, "
-                         f"got {train.temperature}, {train.hard_negatives} and {train.epochs}")
     ts = build_training_set(clips, chars, Path(args.cache) if args.cache else out / "cache", set_config,
                             workers=args.jobs)
     print(f"training set: {ts.positions.shape[0]} views of {len(ts.identities)} identities on "

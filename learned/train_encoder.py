@@ -63,8 +63,9 @@ class TrainConfig:
     keep: str = "best"  # the checkpoint kept: "best" (lowest validation loss) or "last" (the last epoch's)
 
     def __post_init__(self) -> None:
-        if self.keep not in KEEP:
-            raise ValueError(f"TrainConfig.keep must be one of {KEEP}, got {self.keep!r}")
+        if not (self.temperature > 0 and self.hard_negatives >= 0 and self.epochs >= 1 and self.keep in KEEP):
+            raise ValueError(f"need temperature > 0, hard_negatives >= 0, epochs >= 1 and keep in {KEEP}, got "
+                             f"{self.temperature}, {self.hard_negatives}, {self.epochs} and {self.keep!r}")
 
 
 QUICK = TrainConfig(epochs=8, identities_per_batch=4, views_per_identity=3, hard_negatives=3)
@@ -168,7 +169,7 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
         entry = {"epoch": state["epoch"], "train_loss": float(np.mean(losses)), "val_loss": val,
                  "lr": scheduler.get_last_lr()[0], "seconds": time.perf_counter() - t0}
         state["history"].append(entry)
-        if val < state["best_val"] or config.keep == "last":
+        if val < state["best_val"] or config.keep == "last":  # "best" is the kept checkpoint's
             state["best_val"], state["best_epoch"] = val, state["epoch"]
             save_encoder(out / "encoder", model, {**meta, "best": {"epoch": state["epoch"], "val_loss": val}})
         save_resume_state(resume_path, state_for_resume(model, optimiser, scheduler, state))

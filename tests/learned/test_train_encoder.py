@@ -62,15 +62,15 @@ def test_training_options_reach_the_checkpoint(tmp_path):
     assert meta["best"] == {"epoch": 3, "val_loss": history[-1]["val_loss"]}  # the last epoch's, whatever its loss
 
 
-@pytest.mark.parametrize("option, message", [(["--temperature", "0"], "need --temperature > 0"),
-                                             (["--hard-negatives", "-1"], "need --temperature > 0"),
-                                             (["--epochs", "0"], "need --temperature > 0"),
-                                             (["--keep", "first"], "keep must be one of")])
-def test_impossible_training_options_are_refused_before_any_work(tmp_path, option, message, capsys):
+@pytest.mark.parametrize("option, got", [(["--temperature", "0"], "got 0.0, 3, 8 and 'best'"),
+                                         (["--hard-negatives", "-1"], "got 0.1, -1, 8 and 'best'"),
+                                         (["--epochs", "0"], "got 0.1, 3, 0 and 'best'"),
+                                         (["--keep", "first"], "got 0.1, 3, 8 and 'first'")])
+def test_impossible_training_options_are_refused_before_any_work(tmp_path, option, got, capsys):
     out = tmp_path / "refused"
     assert main(["train-encoder", "--quick", "-o", str(out), *option]) == 2
     err = capsys.readouterr().err
-    assert "refm: error: train-encoder: " in err and message in err
+    assert "refm: error: train-encoder: need temperature > 0" in err and got in err
     assert not out.exists()
 
 
