@@ -6,8 +6,8 @@
 default ``DIR/cache``), trains, keeps a checkpoint (``--keep``) as
 ``DIR/encoder.safetensors`` + ``.json``, prints the held-out table and
 writes it to ``DIR/heldout.json``; ``--install`` copies the checkpoint over
-the packaged one. ``--epochs``, ``--temperature``, ``--hard-negatives``
-and ``--keep`` override ``learned.train_encoder.TrainConfig``'s. ``--quick``
+the packaged one. ``--epochs``, ``--temperature``, ``--hard-negatives``,
+``--keep`` and ``--positives`` override ``learned.train_encoder.TrainConfig``'s. ``--quick``
 trains a tiny encoder on the embedded demo clip and character (no shared
 data) in well under a minute.
 """
@@ -36,6 +36,7 @@ def configure_train(p: argparse.ArgumentParser) -> None:
                    help="override the wrong motions per batch (mirrored, arm frozen, 0.5 s later; default 64, "
                         "at most one per window of the batch)")
     p.add_argument("--keep", help="checkpoint kept: best (lowest validation loss; default) or last (the last epoch's)")
+    p.add_argument("--positives", help="the loss's positives averaged inside the log (the report's; default) or outside")
     p.add_argument("--quick", action="store_true", help="tiny run on the embedded demo data (tests)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if OUTPUT/resume.pt exists")
     p.add_argument("--install", action="store_true", help="copy the kept checkpoint over the packaged encoder")
@@ -82,7 +83,7 @@ def run_train(args: argparse.Namespace) -> int:
         chars = training_bodies(data, clips, args.random_characters, args.variants)
         set_config, encoder, train = TrainingSetConfig(), EncoderConfig(), TrainConfig()
     overrides = {"epochs": args.epochs, "temperature": args.temperature, "hard_negatives": args.hard_negatives,
-                 "keep": args.keep}
+                 "keep": args.keep, "positives": args.positives}
     try:
         train = replace(train, **{k: v for k, v in overrides.items() if v is not None})
     except ValueError as exc:

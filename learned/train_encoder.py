@@ -35,7 +35,7 @@ import torch
 from tqdm import tqdm
 
 from learned.checkpoint import save_encoder, save_resume_state, state_for_resume
-from learned.contrastive import supervised_contrastive_loss
+from learned.contrastive import POSITIVES, supervised_contrastive_loss
 from learned.encoder import EncoderConfig, SemanticEncoderNet
 from learned.features import ENCODER_FPS, ENCODER_INPUTS, standard_body_features
 from learned.training_set import TrainingSet
@@ -61,11 +61,14 @@ class TrainConfig:
     threads: int = 2
     hard_negatives: int = 64  # wrong motions per batch (``wrong_motions.hard_negatives``), negatives of every anchor
     keep: str = "best"  # the checkpoint kept: "best" (lowest validation loss) or "last" (the last epoch's)
+    positives: str = "inside"  # the loss's positives averaged inside the log (the report's) or outside
 
     def __post_init__(self) -> None:
-        if not (self.temperature > 0 and self.hard_negatives >= 0 and self.epochs >= 1 and self.keep in KEEP):
-            raise ValueError(f"need temperature > 0, hard_negatives >= 0, epochs >= 1 and keep in {KEEP}, got "
-                             f"{self.temperature}, {self.hard_negatives}, {self.epochs} and {self.keep!r}")
+        if not (self.temperature > 0 and self.hard_negatives >= 0 and self.epochs >= 1 and self.keep in KEEP
+                and self.positives in POSITIVES):
+            raise ValueError(f"need temperature > 0, hard_negatives >= 0, epochs >= 1, keep in {KEEP} and positives "
+                             f"in {POSITIVES}, got {self.temperature}, {self.hard_negatives}, {self.epochs}, "
+                             f"{self.keep!r} and {self.positives!r}")
 
 
 QUICK = TrainConfig(epochs=8, identities_per_batch=4, views_per_identity=3, hard_negatives=3)
@@ -91,12 +94,13 @@ def _identities_in(ts: TrainingSet, split: str) -> np.ndarray:
     return np.unique(ts.identity[ts.views(split)])
 
 
-def validation_loss(model: SemanticEncoderNet, ts: TrainingSet, views: np.ndarray, temperature: float) -> float:
+def validation_loss(model: SemanticEncoderNet, ts: TrainingSet, views: np.ndarray, temperature: float,
+                    positives: str = "inside") -> float:
     """The contrastive loss of ``views`` in one batch, without gradients."""
     model.eval()
     with torch.no_grad():
         f, y = batch_tensors(ts, views)
-        loss = float(supervised_contrastive_loss(model(f), y, temperature))
+        loss = float(supervised_contrastive_loss(model(f), y, temperature, positives))
     model.train()
     return loss
 
@@ -124,7 +128,7 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
     per_epoch = int(np.ceil(train_ids.size / config.identities_per_batch))
     scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=config.epochs * per_epoch, eta_min=config.lr_min)
     state = {"epoch": 0, "history": [], "best_val": float("inf"), "best_epoch": -1,
-             "initial_val_loss": validation_loss(model, ts, val_views, config.temperature)}
+             "initial_val_loss": validation_loss(model, ts, val_views, config.temperature, config.positives)}
     resume_path = out / "resume.pt"
     meta = {"inputs": ENCODER_INPUTS,
             "training": {"train": asdict(config), "manifest_hash": ts.manifest_hash, "views": int(ts.positions.shape[0]),
@@ -158,13 +162,13 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
                 P, R = hard_negatives(ts, views, config.hard_negatives, rng)
                 f = torch.cat([f, standard_body_features(torch.as_tensor(P), torch.as_tensor(R), ENCODER_FPS)])
                 y = torch.cat([y, -1 - torch.arange(len(P), dtype=y.dtype)])  # a label of their own each
-            loss = supervised_contrastive_loss(model(f), y, config.temperature)
+            loss = supervised_contrastive_loss(model(f), y, config.temperature, config.positives)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
             scheduler.step()
             losses.append(loss.item())
-        val = validation_loss(model, ts, val_views, config.temperature)
+        val = validation_loss(model, ts, val_views, config.temperature, config.positives)
         state["epoch"] += 1
         entry = {"epoch": state["epoch"], "train_loss": float(np.mean(losses)), "val_loss": val,
                  "lr": scheduler.get_last_lr()[0], "seconds": time.perf_counter() - t0}
