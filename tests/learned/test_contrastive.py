@@ -10,8 +10,9 @@ from learned.contrastive import supervised_contrastive_loss
 from learned.heldout import embedding_statistics
 
 
-def _by_hand(z, labels, tau):
-    """The report's formula written out with loops (positives averaged inside the log, self in the denominator)."""
+def _by_hand(z, labels, tau, positives="inside"):
+    """The loss written out with loops (self in the denominator): the report's, with the positives averaged
+    inside the log, or L_out, the mean over positives of -log(exp(s_ip) / sum_a exp(s_ia))."""
     n = len(z)
     dot = lambda a, b: sum(x * y for x, y in zip(a, b))
     losses = []
@@ -20,8 +21,9 @@ def _by_hand(z, labels, tau):
         if not pos:
             continue
         denominator = sum(math.exp(dot(z[i], z[a]) / tau) for a in range(n))
-        mean_pos = sum(math.exp(dot(z[i], z[p]) / tau) for p in pos) / len(pos)
-        losses.append(-math.log(mean_pos / denominator))
+        shares = [math.exp(dot(z[i], z[p]) / tau) / denominator for p in pos]
+        losses.append(-math.log(sum(shares) / len(pos)) if positives == "inside"
+                      else sum(-math.log(x) for x in shares) / len(pos))
     return sum(losses) / len(losses)
 
 
@@ -34,27 +36,13 @@ def test_loss_matches_hand_computation():
         assert float(got) == pytest.approx(_by_hand(z, labels, tau), rel=1e-12)
 
 
-def _outside_by_hand(z, labels, tau):
-    """L_out written out with loops: the mean over positives of -log(exp(s_ip) / sum_a exp(s_ia))."""
-    n = len(z)
-    dot = lambda a, b: sum(x * y for x, y in zip(a, b))
-    losses = []
-    for i in range(n):
-        pos = [p for p in range(n) if p != i and labels[p] == labels[i]]
-        if not pos:
-            continue
-        denominator = sum(math.exp(dot(z[i], z[a]) / tau) for a in range(n))
-        losses.append(sum(-math.log(math.exp(dot(z[i], z[p]) / tau) / denominator) for p in pos) / len(pos))
-    return sum(losses) / len(losses)
-
-
 def test_positives_outside_the_log_match_hand_computation_and_differ_from_inside():
     s = 1 / math.sqrt(2)
     z = [(1.0, 0.0), (s, s), (0.0, 1.0), (-1.0, 0.0), (0.6, 0.8)]
     labels = [0, 0, 0, 1, 1]  # three positives for the first anchors: the two averages differ
     zt, yt = torch.tensor(z, dtype=torch.float64), torch.tensor(labels)
     outside = float(supervised_contrastive_loss(zt, yt, 0.1, positives="outside"))
-    assert outside == pytest.approx(_outside_by_hand(z, labels, 0.1), rel=1e-12)
+    assert outside == pytest.approx(_by_hand(z, labels, 0.1, "outside"), rel=1e-12)
     assert outside > float(supervised_contrastive_loss(zt, yt, 0.1)) + 0.1  # Jensen: the mean of -log >= -log of the mean
     with pytest.raises(ValueError, match="positives must be one of"):
         supervised_contrastive_loss(zt, yt, 0.1, positives="both")
