@@ -94,13 +94,12 @@ def _identities_in(ts: TrainingSet, split: str) -> np.ndarray:
     return np.unique(ts.identity[ts.views(split)])
 
 
-def validation_loss(model: SemanticEncoderNet, ts: TrainingSet, views: np.ndarray, temperature: float,
-                    positives: str = "inside") -> float:
+def validation_loss(model: SemanticEncoderNet, ts: TrainingSet, views: np.ndarray, config: TrainConfig) -> float:
     """The contrastive loss of ``views`` in one batch, without gradients."""
     model.eval()
     with torch.no_grad():
         f, y = batch_tensors(ts, views)
-        loss = float(supervised_contrastive_loss(model(f), y, temperature, positives))
+        loss = float(supervised_contrastive_loss(model(f), y, config.temperature, config.positives))
     model.train()
     return loss
 
@@ -128,7 +127,7 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
     per_epoch = int(np.ceil(train_ids.size / config.identities_per_batch))
     scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=config.epochs * per_epoch, eta_min=config.lr_min)
     state = {"epoch": 0, "history": [], "best_val": float("inf"), "best_epoch": -1,
-             "initial_val_loss": validation_loss(model, ts, val_views, config.temperature, config.positives)}
+             "initial_val_loss": validation_loss(model, ts, val_views, config)}
     resume_path = out / "resume.pt"
     meta = {"inputs": ENCODER_INPUTS,
             "training": {"train": asdict(config), "manifest_hash": ts.manifest_hash, "views": int(ts.positions.shape[0]),
@@ -168,7 +167,7 @@ def train_encoder(ts: TrainingSet, out: str | Path, encoder: EncoderConfig | Non
             optimiser.step()
             scheduler.step()
             losses.append(loss.item())
-        val = validation_loss(model, ts, val_views, config.temperature, config.positives)
+        val = validation_loss(model, ts, val_views, config)
         state["epoch"] += 1
         entry = {"epoch": state["epoch"], "train_loss": float(np.mean(losses)), "val_loss": val,
                  "lr": scheduler.get_last_lr()[0], "seconds": time.perf_counter() - t0}
