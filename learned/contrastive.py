@@ -10,7 +10,8 @@ denominator)::
 The positives are averaged inside the log (``positives="inside"``, the
 report's); ``positives="outside"`` averages their log-probabilities instead
 (Khosla et al.'s L_out), ``L_i = -(1/|P(i)|) sum_p log(exp(s_ip) / sum_a
-exp(s_ia))``, which keeps charging a positive that lags the others. ``L``
+exp(s_ia))``, which keeps charging a positive that lags the others (the
+packaged encoder's, at ``tau`` 0.05: ``train_encoder.TrainConfig``). ``L``
 is the mean over anchors that have a positive; a batch without any raises
 ``ValueError``.
 """

@@ -31,12 +31,12 @@ def configure_train(p: argparse.ArgumentParser) -> None:
                    help="bodies made from the presets and mixes (limbs scaled, rest arms, joints missing)")
     p.add_argument("--jobs", type=int, default=2, help="processes building the training set")
     p.add_argument("--epochs", type=int, help="override the number of epochs")
-    p.add_argument("--temperature", type=float, help="override the contrastive loss's temperature (default 0.1)")
+    p.add_argument("--temperature", type=float, help="override the contrastive loss's temperature (default 0.05; the report's 0.1)")
     p.add_argument("--hard-negatives", type=int,
-                   help="override the wrong motions per batch (mirrored, arm frozen, 0.5 s later; default 64, "
+                   help="override the wrong motions per batch (mirrored, arm frozen, 0.5 s later; default 128, "
                         "at most one per window of the batch)")
-    p.add_argument("--keep", help="checkpoint kept: best (lowest validation loss; default) or last (the last epoch's)")
-    p.add_argument("--positives", help="the loss's positives averaged inside the log (the report's; default) or outside")
+    p.add_argument("--keep", help="checkpoint kept: last (the last epoch's; default) or best (lowest validation loss)")
+    p.add_argument("--positives", help="the loss's positives averaged outside the log (L_out; default) or inside (the report's)")
     p.add_argument("--quick", action="store_true", help="tiny run on the embedded demo data (tests)")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if OUTPUT/resume.pt exists")
     p.add_argument("--install", action="store_true", help="copy the kept checkpoint over the packaged encoder")

@@ -15,11 +15,14 @@ checkpoint with the lowest one is kept (``out/encoder.safetensors`` +
 
 Default budget (``TrainConfig()``, 2 cores): 42,680 views of 440
 identities (64 CMU clips, 97 views each; 339 train, 41 validation, 60 test),
-72 epochs of 11 batches of 128 windows and 64 wrong motions: 27 minutes,
-after about 4 minutes of building the set with two processes (measured on this
-project's 2-core machine; with 60 epochs, the earlier default, the held-out
-clips' positives were 0.9871 against 0.9888 and their negatives 0.038
-against 0.013). ``QUICK``
+72 epochs of 11 batches of 128 windows and 128 wrong motions, about 30 s
+an epoch (36 minutes), after about 4 minutes of building the set with two
+processes (measured on this project's 2-core machine). The defaults are
+the packaged encoder's: temperature 0.05, the positives averaged outside
+the log (L_out), the last epoch kept; the report's loss is
+``TrainConfig(temperature=0.1, hard_negatives=64, keep="best",
+positives="inside")``, the encoder packaged before (the README's encoder
+section compares them on the held-out body family). ``QUICK``
 trains a few steps for tests.
 """
 
@@ -49,19 +52,19 @@ KEEP = ("best", "last")
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Optimisation settings (the report: Adam 1e-3, cosine to 1e-6, temperature 0.1)."""
+    """Optimisation settings (Adam 1e-3, cosine to 1e-6, as the report; its loss had temperature 0.1, positives inside)."""
 
     epochs: int = 72
     identities_per_batch: int = 32
     views_per_identity: int = 4
     lr: float = 1e-3
     lr_min: float = 1e-6
-    temperature: float = 0.1
+    temperature: float = 0.05
     seed: int = 0
     threads: int = 2
-    hard_negatives: int = 64  # wrong motions per batch (``wrong_motions.hard_negatives``), negatives of every anchor
-    keep: str = "best"  # the checkpoint kept: "best" (lowest validation loss) or "last" (the last epoch's)
-    positives: str = "inside"  # the loss's positives averaged inside the log (the report's) or outside
+    hard_negatives: int = 128  # wrong motions per batch (``wrong_motions.hard_negatives``), negatives of every anchor
+    keep: str = "last"  # the checkpoint kept: "last" (the last epoch's) or "best" (lowest validation loss)
+    positives: str = "outside"  # the loss's positives averaged outside the log (L_out) or inside (the report's)
 
     def __post_init__(self) -> None:
         if not (self.temperature > 0 and self.hard_negatives >= 0 and self.epochs >= 1 and self.keep in KEEP

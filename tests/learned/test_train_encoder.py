@@ -53,21 +53,28 @@ def test_more_epochs_continue_from_the_resume_state(quick_run, tmp_path):
 
 def test_training_options_reach_the_checkpoint(tmp_path):
     out = tmp_path / "options"
-    assert main(["train-encoder", "--quick", "-o", str(out), "--epochs", "3", "--temperature", "0.05",
-                 "--hard-negatives", "2", "--keep", "last", "--positives", "outside"]) == 0
+    assert main(["train-encoder", "--quick", "-o", str(out), "--epochs", "3", "--temperature", "0.1",
+                 "--hard-negatives", "2", "--keep", "best", "--positives", "inside"]) == 0  # the report's loss
     meta = load_encoder(out / "encoder")[1]
     train = meta["training"]["train"]
     assert (train["epochs"], train["temperature"], train["hard_negatives"], train["keep"],
-            train["positives"]) == (3, 0.05, 2, "last", "outside")
+            train["positives"]) == (3, 0.1, 2, "best", "inside")
     history = json.loads((out / "heldout.json").read_text())["history"]
-    assert meta["best"] == {"epoch": 3, "val_loss": history[-1]["val_loss"]}  # the last epoch's, whatever its loss
+    best = min(history, key=lambda h: h["val_loss"])
+    assert meta["best"] == {"epoch": best["epoch"], "val_loss": best["val_loss"]}
 
 
-@pytest.mark.parametrize("option, got", [(["--temperature", "0"], "got 0.0, 3, 8, 'best' and 'inside'"),
-                                         (["--hard-negatives", "-1"], "got 0.1, -1, 8, 'best' and 'inside'"),
-                                         (["--epochs", "0"], "got 0.1, 3, 0, 'best' and 'inside'"),
-                                         (["--keep", "first"], "got 0.1, 3, 8, 'first' and 'inside'"),
-                                         (["--positives", "both"], "got 0.1, 3, 8, 'best' and 'both'")])
+def test_by_default_the_last_epoch_is_kept(quick_run):
+    meta = load_encoder(quick_run / "encoder")[1]
+    history = json.loads((quick_run / "heldout.json").read_text())["history"]
+    assert meta["best"] == {"epoch": 8, "val_loss": history[-1]["val_loss"]}  # the last epoch's, whatever its loss
+
+
+@pytest.mark.parametrize("option, got", [(["--temperature", "0"], "got 0.0, 3, 8, 'last' and 'outside'"),
+                                         (["--hard-negatives", "-1"], "got 0.05, -1, 8, 'last' and 'outside'"),
+                                         (["--epochs", "0"], "got 0.05, 3, 0, 'last' and 'outside'"),
+                                         (["--keep", "first"], "got 0.05, 3, 8, 'first' and 'outside'"),
+                                         (["--positives", "both"], "got 0.05, 3, 8, 'last' and 'both'")])
 def test_impossible_training_options_are_refused_before_any_work(tmp_path, option, got, capsys):
     out = tmp_path / "refused"
     assert main(["train-encoder", "--quick", "-o", str(out), *option]) == 2
