@@ -8,8 +8,8 @@ wrong motions made from them (``wrong_motions``: mirrored, an arm frozen,
 the encoder learns to ignore the body without calling those the same motion. Adam at ``lr`` with cosine
 decay to ``lr_min`` over all steps; after every epoch the validation loss
 (a fixed, seeded batch of every validation identity) is measured, the
-checkpoint with the lowest one is kept (``out/encoder.safetensors`` +
-``.json``; ``keep="last"`` keeps the last epoch's instead) and
+last epoch's checkpoint is kept (``out/encoder.safetensors`` + ``.json``;
+``keep="best"`` keeps the one with the lowest validation loss instead) and
 ``out/resume.pt`` lets an interrupted run continue where it stopped
 (``resume=True``).
 
