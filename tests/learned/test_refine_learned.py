@@ -107,7 +107,9 @@ def test_a_batched_refinement_gives_each_clip_its_own_refinement(initial, tmp_pa
         assert report["energy"]["history"] == pytest.approx(alone_report["energy"]["history"], rel=1e-5)
         assert report["energy"]["steps_accepted"] == alone_report["energy"]["steps_accepted"]
         np.testing.assert_allclose(out.rotations, alone.rotations, atol=1e-4)
-    assert together[0][1]["energy"]["steps_accepted"] >= 1
+    # Not a vacuous comparison: some clip steps (with the packaged encoder the noisy one does and the other not,
+    # so the batch must also keep a clip that takes no step where it was)
+    assert any(report["energy"]["steps_accepted"] >= 1 for _, report in together)
     with pytest.raises(InputError, match="at most"):
         refine_learned_batch([clip_piece(pair, motion, 0, 40)], replace(options, config=replace(
             options.config, refine=DirectConfig(window_frames=20, overlap_frames=5))), path)
