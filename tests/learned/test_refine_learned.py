@@ -99,7 +99,9 @@ def test_a_batched_refinement_gives_each_clip_its_own_refinement(initial, tmp_pa
     options = RetargetOptions(refine="learned", config=replace(RetargetConfig(), refine=DirectConfig(jobs=1, solver=solver)))
     noisy = quat.normalize(motion.rotations + 0.01 * np.random.default_rng(3).normal(size=motion.rotations.shape))
     other = Motion(noisy, motion.root_translation, motion.fps, motion.joint_translations)
-    clips = [clip_piece(pair, motion, 0, 40), clip_piece(pair, other, 0, 40)]  # one length: no padding
+    # one length: no padding; with the packaged encoder the noisy clip steps and the clean one does not,
+    # so the batch must also keep a clip that takes no step where it was
+    clips = [clip_piece(pair, other, 0, 40), clip_piece(pair, motion, 0, 40)]
     together = refine_learned_batch(clips, options, path)
     for (p, m), (out, report) in zip(clips, together):
         alone, alone_report = refine_learned(p, m, options, path)
@@ -107,9 +109,7 @@ def test_a_batched_refinement_gives_each_clip_its_own_refinement(initial, tmp_pa
         assert report["energy"]["history"] == pytest.approx(alone_report["energy"]["history"], rel=1e-5)
         assert report["energy"]["steps_accepted"] == alone_report["energy"]["steps_accepted"]
         np.testing.assert_allclose(out.rotations, alone.rotations, atol=1e-4)
-    # Not a vacuous comparison: some clip steps (with the packaged encoder the noisy one does and the other not,
-    # so the batch must also keep a clip that takes no step where it was)
-    assert any(report["energy"]["steps_accepted"] >= 1 for _, report in together)
+    assert together[0][1]["energy"]["steps_accepted"] >= 1
     with pytest.raises(InputError, match="at most"):
         refine_learned_batch([clip_piece(pair, motion, 0, 40)], replace(options, config=replace(
             options.config, refine=DirectConfig(window_frames=20, overlap_frames=5))), path)
