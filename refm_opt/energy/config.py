@@ -32,7 +32,9 @@ class EnergyConfig:
     # The report's is 0.5 (``[refine.energy] sem = 0.5``). With the standard-body encoder, over the 64 shared clips x
     # 8 presets (ik -> ik+direct, evaluation.run_dataset), 0.5 lowers the mean Sem_sim by 0.0012 [-0.0025, -0.0000]
     # and 1.0 keeps it (+0.0001 [-0.0006, +0.0008]), for strict Pen -65.0% against -71.1% and limb Pen -13.7%
-    # against -14.2%; Curv -0.1% against -0.2%.
+    # against -14.2%; Curv -0.1% against -0.2%. With the packaged encoder (L_out at T 0.05) 1.0 lowers it by 0.0013
+    # [-0.0018, -0.0008] for strict Pen -74.3%; (sem, pen) = (8.0, 10.0) keeps it within noise (-0.0003 [-0.0006,
+    # +0.0000]) for strict Pen -65.4%, short of the 70% goal, so the weights stay (README, the weight table).
     sem: float = 1.0
     init: float = 0.1
     # The report's is 2.0 (``[refine.energy] pen = 2.0``). Over the 64 shared clips x 8 presets (ik -> ik+direct,
